@@ -1,0 +1,254 @@
+"""The ``softcontact`` command line: a thin typed layer over the stage modules.
+
+Each command parses its options, loads the pipeline file, calls the stage's ``run_*``
+function and prints its :class:`~softcontact.results.CommandResult`: the plain-text summary
+on stdout, or with ``--json`` the machine summary. Errors of the
+:class:`~softcontact.errors.SoftcontactError` family become one line on stderr and their
+exit code (2 for usage and pipeline errors); nothing else is caught here.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from softcontact.errors import EXIT_USAGE, SoftcontactError, UsageError
+from softcontact.results import CommandResult
+
+app = typer.Typer(
+    name="softcontact",
+    help=(
+        "Contact state of a tendon-driven soft finger from motor current and position alone: "
+        "did it touch, which phalanx, where along the fingertip."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+PipelineOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--pipeline",
+        "-p",
+        help="Pipeline TOML file (finger, actuator, stage settings). "
+        "Default: pipelines/dr_hand_index.toml.",
+    ),
+]
+OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
+ForceOpt = Annotated[
+    bool, typer.Option("--force", help="Redo work even where inputs and pipeline are unchanged.")
+]
+
+
+def _load(pipeline: Path | None):  # noqa: ANN202 - returns PipelineConfig
+    from softcontact.config import load_pipeline
+
+    return load_pipeline(pipeline)
+
+
+def _emit(result: CommandResult, as_json: bool) -> None:
+    if as_json:
+        sys.stdout.write(json.dumps(result.summary, indent=2, default=str) + "\n")
+    elif result.text:
+        sys.stdout.write(result.text.rstrip("\n") + "\n")
+    sys.stdout.flush()
+    raise typer.Exit(result.exit_code)
+
+
+def _existing(paths: list[Path]) -> list[Path]:
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise UsageError(f"{missing[0]}: no such file or folder")
+    return paths
+
+
+@app.command()
+def tables(
+    out: OutOpt,
+    pipeline: PipelineOpt = None,
+    json_: JsonOpt = False,
+) -> None:
+    """Write the model's K_c tables, the preshaping curve and the paper's figures redrawn."""
+    from softcontact.tables import run_tables
+
+    _emit(run_tables(_load(pipeline), out), json_)
+
+
+class SimFormat(str, Enum):
+    csv = "csv"
+    mcap = "mcap"
+    json = "json"
+    mixed = "mixed"
+
+
+@app.command()
+def simulate(
+    out: OutOpt,
+    pipeline: PipelineOpt = None,
+    n: Annotated[int, typer.Option("--n", min=1, help="Number of closings (logs).")] = 24,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same bytes).")] = 0,
+    fmt: Annotated[SimFormat, typer.Option("--format", help="Log format.")] = SimFormat.mixed,
+    noise_ma: Annotated[
+        float | None,
+        typer.Option("--noise-ma", min=0.0, help="Current noise SD in mA (default: pipeline)."),
+    ] = None,
+    fingers: Annotated[
+        int, typer.Option("--fingers", min=1, help="Fingers per log (MCAP formats).")
+    ] = 1,
+    json_: JsonOpt = False,
+) -> None:
+    """Simulate closings with known truth: logs/ and labels.csv."""
+    from softcontact.sim.commands import run_simulate
+
+    _emit(
+        run_simulate(
+            _load(pipeline),
+            out,
+            n=n,
+            seed=seed,
+            fmt=fmt.value,
+            noise_ma=noise_ma,
+            fingers=fingers,
+        ),
+        json_,
+    )
+
+
+@app.command()
+def ingest(
+    paths: Annotated[list[Path], typer.Argument(help="Log files or folders (searched recursively).")],
+    out: OutOpt,
+    pipeline: PipelineOpt = None,
+    force: ForceOpt = False,
+    json_: JsonOpt = False,
+) -> None:
+    """Read motor logs into actuation torque T_a and actuator angle θ_a."""
+    from softcontact.ingest.commands import run_ingest
+    from softcontact.progress import RichProgress
+
+    with RichProgress() as progress:
+        result = run_ingest(_existing(paths), _load(pipeline), out, force=force, progress=progress)
+    _emit(result, json_)
+
+
+@app.command()
+def estimate(
+    ingested: Annotated[Path, typer.Argument(help="Folder written by `softcontact ingest`.")],
+    out: OutOpt,
+    pipeline: PipelineOpt = None,
+    force: ForceOpt = False,
+    json_: JsonOpt = False,
+) -> None:
+    """Detect contact, name the phalanx and the DIP position: contacts.parquet and traces."""
+    from softcontact.estimate.commands import run_estimate
+    from softcontact.progress import RichProgress
+
+    _existing([ingested])
+    with RichProgress() as progress:
+        result = run_estimate(ingested, _load(pipeline), out, force=force, progress=progress)
+    _emit(result, json_)
+
+
+@app.command()
+def report(
+    estimates: Annotated[Path, typer.Argument(help="Folder written by `softcontact estimate`.")],
+    out: OutOpt,
+    labels: Annotated[
+        Path | None, typer.Option("--labels", "-l", help="Ground truth labels.csv.")
+    ] = None,
+    pipeline: PipelineOpt = None,
+    max_traces: Annotated[
+        int, typer.Option("--max-traces", min=0, help="Trace plots for at most this many logs.")
+    ] = 12,
+    json_: JsonOpt = False,
+) -> None:
+    """Success rates, K_c against the model, traces: parquet, PNG and index.html."""
+    from softcontact.report.commands import run_report
+
+    _existing([estimates] + ([labels] if labels else []))
+    _emit(
+        run_report(estimates, _load(pipeline), out, labels=labels, max_traces=max_traces),
+        json_,
+    )
+
+
+@app.command()
+def run(
+    paths: Annotated[list[Path], typer.Argument(help="Log files or folders (searched recursively).")],
+    out: OutOpt,
+    labels: Annotated[
+        Path | None, typer.Option("--labels", "-l", help="Ground truth labels.csv.")
+    ] = None,
+    pipeline: PipelineOpt = None,
+    force: ForceOpt = False,
+    max_traces: Annotated[
+        int, typer.Option("--max-traces", min=0, help="Trace plots for at most this many logs.")
+    ] = 12,
+    json_: JsonOpt = False,
+) -> None:
+    """Ingest, estimate and report in one go: OUT/ingested, OUT/estimates, OUT/report."""
+    from softcontact.progress import RichProgress
+    from softcontact.runner import run_all
+
+    _existing(list(paths) + ([labels] if labels else []))
+    with RichProgress() as progress:
+        result = run_all(
+            paths,
+            _load(pipeline),
+            out,
+            labels=labels,
+            force=force,
+            max_traces=max_traces,
+            progress=progress,
+        )
+    _emit(result, json_)
+
+
+@app.command()
+def calibrate(
+    log: Annotated[Path, typer.Argument(help="A motor log of a closing with no contact.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Calibrated pipeline TOML to write.")],
+    pipeline: PipelineOpt = None,
+    finger: Annotated[
+        str | None, typer.Option("--finger", help="Finger to use when the log has several.")
+    ] = None,
+    json_: JsonOpt = False,
+) -> None:
+    """Fit gearhead efficiency and friction current from a no-contact closing."""
+    from softcontact.estimate.calibrate import run_calibrate
+
+    _existing([log])
+    src = pipeline
+    _emit(run_calibrate(log, _load(src), out, finger=finger), json_)
+
+
+def main() -> None:
+    """Console-script entry point: map the error family to one line and an exit code."""
+    try:
+        app(standalone_mode=False)
+    except SoftcontactError as exc:
+        sys.stderr.write(f"softcontact: error: {exc}\n")
+        sys.exit(exc.exit_code)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except (typer.Abort, KeyboardInterrupt):
+        sys.stderr.write("softcontact: interrupted\n")
+        sys.exit(130)
+    except Exception as exc:  # click usage errors arrive as ClickException
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code)
+        raise
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,1 @@
+"""Readers and writers: motor logs in, parquet tables and pictures out."""
