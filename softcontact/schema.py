@@ -1,0 +1,127 @@
+"""The tables that cross stage boundaries, as pyarrow schemas (formats.md, issues 4–6).
+
+Readers, writers and stages import these so that a column is named and typed in one place.
+
+Folder layouts::
+
+    INGESTED/logs.parquet                    one row per (log, finger): LOGS
+    INGESTED/samples/log_id=<id>/*.parquet   per-sample actuation table: SAMPLES
+    ESTIMATES/contacts.parquet               one row per (log, finger): CONTACTS
+    ESTIMATES/traces/log_id=<id>/*.parquet   per-sample traces: TRACES
+"""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+__all__ = [
+    "CANONICAL",
+    "CONTACTS",
+    "LABELS_COLUMNS",
+    "LOGS",
+    "SAMPLES",
+    "SEGMENTS",
+    "STATUSES",
+    "TRACES",
+]
+
+#: What every reader backend returns (before signal conditioning), one row per sample.
+CANONICAL = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("finger", pa.string()),
+        ("t_s", pa.float64()),  # the log's own clock
+        ("current_a", pa.float64()),  # motor current, A, signed
+        ("motor_position_rad", pa.float64()),  # motor shaft angle before the gearhead, rad
+    ]
+)
+
+#: The ingested per-sample table (partition column log_id is in the folder name).
+SAMPLES = pa.schema(
+    [
+        ("finger", pa.string()),
+        ("t_s", pa.float64()),
+        ("current_a", pa.float64()),
+        ("motor_position_rad", pa.float64()),
+        ("ta_nmm", pa.float64()),  # actuation torque T_a, filtered, friction-compensated
+        ("theta_a_rad", pa.float64()),  # actuator angle θ_a, filtered, zero at initial rest
+        ("theta_a_velocity_rad_s", pa.float64()),  # dθ_a/dt, filtered
+        ("direction", pa.int8()),  # −1 opening, 0 rest (dead band), +1 closing
+    ]
+)
+
+#: One row per (log, finger) in INGESTED/logs.parquet.
+LOGS = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("finger", pa.string()),
+        ("source_path", pa.string()),
+        ("format", pa.string()),  # csv | mcap-ros2 | mcap-json
+        ("sha256", pa.string()),
+        ("pipeline_digest", pa.string()),
+        ("n_samples", pa.int64()),
+        ("rate_hz", pa.float64()),
+        ("t_start_s", pa.float64()),
+        ("t_end_s", pa.float64()),
+        ("status", pa.string()),  # ok | partial | failed
+        ("message", pa.string()),
+    ]
+)
+
+SEGMENTS = ("rest", "preshaping", "contact")
+
+#: Estimate statuses: ``ok`` and machine-readable reasons.
+STATUSES = ("ok", "ambiguous", "no_motion", "too_short", "bad_input")
+
+#: ESTIMATES/contacts.parquet: formats.md's columns first, then ours.
+CONTACTS = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("finger", pa.string()),
+        ("contact_detected", pa.bool_()),
+        ("t_contact_s", pa.float64()),
+        ("ta_contact_nmm", pa.float64()),
+        ("theta_a_contact_rad", pa.float64()),
+        ("kc_measured_nmm_per_rad", pa.float64()),
+        ("phalanx", pa.string()),
+        ("link", pa.int64()),
+        ("position_fraction", pa.float64()),
+        ("dip_position", pa.string()),
+        ("confidence", pa.float64()),
+        ("status", pa.string()),
+        # ---- beyond formats.md
+        ("kc_sd_nmm_per_rad", pa.float64()),  # 1-sigma uncertainty of the measured K_c
+        ("kc_model_nmm_per_rad", pa.float64()),  # model K_c at the best link and fraction
+        ("position_fraction_lo", pa.float64()),  # interval of fractions consistent with K_c
+        ("position_fraction_hi", pa.float64()),
+        ("p_mcp", pa.float64()),  # phalanx probabilities
+        ("p_pip", pa.float64()),
+        ("p_dip", pa.float64()),
+        ("contact_force_n", pa.float64()),  # Eq. 12 at the end of the K_c window
+        ("message", pa.string()),
+    ]
+)
+
+#: ESTIMATES/traces/log_id=<id>/: what the estimate used, per sample.
+TRACES = pa.schema(
+    [
+        ("finger", pa.string()),
+        ("t_s", pa.float64()),
+        ("ta_nmm", pa.float64()),
+        ("theta_a_rad", pa.float64()),
+        ("ka_nmm_per_rad", pa.float64()),  # secant system stiffness T_a/θ_a (Eq. 15)
+        ("residual_rad", pa.float64()),  # θ_a,free(T_a) − θ_a: lag behind the free curve
+        ("segment", pa.string()),  # rest | preshaping | contact
+    ]
+)
+
+#: labels.csv columns (formats.md).
+LABELS_COLUMNS = (
+    "log_id",
+    "finger",
+    "contact",
+    "link",
+    "phalanx",
+    "position_fraction",
+    "dip_position",
+)
