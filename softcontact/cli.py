@@ -9,15 +9,17 @@ exit code (2 for usage and pipeline errors); nothing else is caught here.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
-from enum import Enum
+from collections.abc import Callable
+from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from softcontact.errors import EXIT_USAGE, SoftcontactError, UsageError
+from softcontact.errors import SoftcontactError, UsageError
 from softcontact.results import CommandResult
 
 app = typer.Typer(
@@ -47,7 +49,21 @@ ForceOpt = Annotated[
 ]
 
 
-def _load(pipeline: Path | None):  # noqa: ANN202 - returns PipelineConfig
+def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
+    """Turn the package's errors into one stderr line and their exit code (no traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> None:
+        try:
+            fn(*args, **kwargs)
+        except SoftcontactError as exc:
+            typer.echo(f"softcontact: error: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
+
+    return wrapper
+
+
+def _load(pipeline: Path | None):
     from softcontact.config import load_pipeline
 
     return load_pipeline(pipeline)
@@ -70,6 +86,7 @@ def _existing(paths: list[Path]) -> list[Path]:
 
 
 @app.command()
+@_guarded
 def tables(
     out: OutOpt,
     pipeline: PipelineOpt = None,
@@ -81,7 +98,7 @@ def tables(
     _emit(run_tables(_load(pipeline), out), json_)
 
 
-class SimFormat(str, Enum):
+class SimFormat(StrEnum):
     csv = "csv"
     mcap = "mcap"
     json = "json"
@@ -89,6 +106,7 @@ class SimFormat(str, Enum):
 
 
 @app.command()
+@_guarded
 def simulate(
     out: OutOpt,
     pipeline: PipelineOpt = None,
@@ -122,8 +140,11 @@ def simulate(
 
 
 @app.command()
+@_guarded
 def ingest(
-    paths: Annotated[list[Path], typer.Argument(help="Log files or folders (searched recursively).")],
+    paths: Annotated[
+        list[Path], typer.Argument(help="Log files or folders (searched recursively).")
+    ],
     out: OutOpt,
     pipeline: PipelineOpt = None,
     force: ForceOpt = False,
@@ -139,6 +160,7 @@ def ingest(
 
 
 @app.command()
+@_guarded
 def estimate(
     ingested: Annotated[Path, typer.Argument(help="Folder written by `softcontact ingest`.")],
     out: OutOpt,
@@ -157,6 +179,7 @@ def estimate(
 
 
 @app.command()
+@_guarded
 def report(
     estimates: Annotated[Path, typer.Argument(help="Folder written by `softcontact estimate`.")],
     out: OutOpt,
@@ -180,8 +203,11 @@ def report(
 
 
 @app.command()
+@_guarded
 def run(
-    paths: Annotated[list[Path], typer.Argument(help="Log files or folders (searched recursively).")],
+    paths: Annotated[
+        list[Path], typer.Argument(help="Log files or folders (searched recursively).")
+    ],
     out: OutOpt,
     labels: Annotated[
         Path | None, typer.Option("--labels", "-l", help="Ground truth labels.csv.")
@@ -212,6 +238,7 @@ def run(
 
 
 @app.command()
+@_guarded
 def calibrate(
     log: Annotated[Path, typer.Argument(help="A motor log of a closing with no contact.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Calibrated pipeline TOML to write.")],
@@ -230,24 +257,9 @@ def calibrate(
 
 
 def main() -> None:
-    """Console-script entry point: map the error family to one line and an exit code."""
-    try:
-        app(standalone_mode=False)
-    except SoftcontactError as exc:
-        sys.stderr.write(f"softcontact: error: {exc}\n")
-        sys.exit(exc.exit_code)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except (typer.Abort, KeyboardInterrupt):
-        sys.stderr.write("softcontact: interrupted\n")
-        sys.exit(130)
-    except Exception as exc:  # click usage errors arrive as ClickException
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code)
-        raise
+    """Console-script entry point. Usage errors exit 2 (typer's own handling); the package's
+    errors are mapped by each command's guard; Ctrl-C exits 130."""
+    app(prog_name="softcontact")
 
 
 if __name__ == "__main__":  # pragma: no cover

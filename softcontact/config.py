@@ -88,10 +88,15 @@ class JointConfig:
         """Torsional stiffness k_j in N·mm/rad (Eq. 1 for a flexure)."""
         if self.stiffness_nmm_per_rad is not None:
             return self.stiffness_nmm_per_rad
-        assert self.youngs_modulus_mpa and self.width_mm and self.thickness_mm
-        assert self.flexure_length_mm
-        inertia = self.width_mm * self.thickness_mm**3 / 12.0
-        return self.youngs_modulus_mpa * inertia / self.flexure_length_mm
+        E, w, t, d = (
+            self.youngs_modulus_mpa,
+            self.width_mm,
+            self.thickness_mm,
+            self.flexure_length_mm,
+        )
+        if E is None or w is None or t is None or d is None:  # excluded by validation
+            raise ValueError(f"joint {self.name}: flexure geometry incomplete")
+        return E * (w * t**3 / 12.0) / d
 
 
 @dataclass(frozen=True)
@@ -176,6 +181,15 @@ class EstimateConfig:
     detect_persist_nmm: float = _pos(default=0.6)
     #: Actuator motion below this (rad) over the log means no motion.
     min_motion_rad: float = _pos(default=0.05)
+    #: Post-/pre-contact stiffness ratio that counts as a contact (model: ≥ 1.76).
+    min_stiffness_ratio: float = _pos(default=1.3)
+    #: The stiffness jump must exceed this many standard errors (noise).
+    min_significance: float = _pos(default=6.0)
+    #: Torque span before the contact used for the preshaping slope (N·mm).
+    pre_window_nmm: float = _pos(default=1.5)
+    #: Scale K_c by the ratio of the measured to the model preshaping tangent stiffness, which
+    #: cancels a gain error (efficiency, torque constant) of the current-to-torque conversion.
+    self_calibrate: bool = True
     #: Phalanx confidence below this makes the status ``ambiguous``.
     min_confidence: float = _frac(default=0.8)
     #: Relative model uncertainty on K_c added in quadrature to the fit's uncertainty.
@@ -333,9 +347,7 @@ def _coerce(tp: Any, value: Any, key: str, source: str) -> Any:
         if not isinstance(value, list):
             raise ConfigError(f"must be an array, got {_tname(value)}", source=source, key=key)
         item_t = args[0]
-        return tuple(
-            _coerce(item_t, v, f"{key}[{i}]", source) for i, v in enumerate(value)
-        )
+        return tuple(_coerce(item_t, v, f"{key}[{i}]", source) for i, v in enumerate(value))
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, key, source)
     if tp is float:
@@ -443,7 +455,9 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
     for i, link in enumerate(t.links):
         if not 1 <= link <= len(joints):
             raise ConfigError(
-                f"link {link} out of range 1..{len(joints)}", source=source, key=f"tables.links[{i}]"
+                f"link {link} out of range 1..{len(joints)}",
+                source=source,
+                key=f"tables.links[{i}]",
             )
     if cfg.actuator.efficiency > 1:
         raise ConfigError(

@@ -45,11 +45,11 @@ class RichProgress(Progress):
             TextColumn,
             TimeElapsedColumn,
         )
-        from rich.progress import Progress as _RP
+        from rich.progress import Progress as RichBar
 
         self._enabled = force or sys.stderr.isatty()
         self._rp = (
-            _RP(
+            RichBar(
                 TextColumn("{task.description}"),
                 BarColumn(),
                 MofNCompleteColumn(),

@@ -17,7 +17,14 @@ from pathlib import Path
 
 from softcontact.errors import OutputError
 
-__all__ = ["atomic_file", "clean_stale", "staged_dir", "swap_dir_into_place"]
+__all__ = [
+    "MANIFEST",
+    "atomic_file",
+    "check_output_dir",
+    "clean_stale",
+    "staged_dir",
+    "swap_dir_into_place",
+]
 
 _TMP_PREFIX = ".tmp-"
 _STAGING_PREFIX = ".staging-"
@@ -58,7 +65,9 @@ def staged_dir(path: str | Path) -> Iterator[Path]:
     final = Path(path)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX + final.name + ".", dir=final.parent))
+        staging = Path(
+            tempfile.mkdtemp(prefix=_STAGING_PREFIX + final.name + ".", dir=final.parent)
+        )
     except OSError as exc:
         raise OutputError(f"{final}: cannot create output folder ({exc.strerror})") from None
     try:
@@ -97,3 +106,33 @@ def clean_stale(folder: str | Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
         elif p.name.startswith(_TMP_PREFIX):
             p.unlink(missing_ok=True)
+
+
+MANIFEST = "manifest.json"
+
+
+def check_output_dir(path: str | Path, kind: str) -> None:
+    """Refuse to replace a folder softcontact did not write.
+
+    ``path`` may be missing, empty, or hold a ``manifest.json`` whose ``"written_by"`` is
+    ``kind`` (e.g. ``"softcontact estimate"``); anything else is an :class:`OutputError`,
+    so a mistyped ``--out`` can never wipe a user's folder.
+    """
+    import json
+
+    p = Path(path)
+    if not p.exists():
+        return
+    if not p.is_dir():
+        raise OutputError(f"{p}: exists and is not a folder")
+    if not any(p.iterdir()):
+        return
+    m = p / MANIFEST
+    try:
+        written_by = json.loads(m.read_text(encoding="utf-8")).get("written_by")
+    except (OSError, ValueError, AttributeError):
+        written_by = None
+    if written_by != kind:
+        raise OutputError(
+            f"{p}: folder exists and was not written by `{kind}`; choose another --out or remove it"
+        )

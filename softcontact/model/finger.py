@@ -28,7 +28,10 @@ FloatArray = NDArray[np.float64]
 
 
 def flexure_stiffness(
-    youngs_modulus_mpa: ArrayLike, width_mm: ArrayLike, thickness_mm: ArrayLike, length_mm: ArrayLike
+    youngs_modulus_mpa: ArrayLike,
+    width_mm: ArrayLike,
+    thickness_mm: ArrayLike,
+    length_mm: ArrayLike,
 ) -> FloatArray:
     """Pseudo-rigid-body stiffness of a rectangular flexure, K = E·I/d (Eq. 1), N·mm/rad.
 

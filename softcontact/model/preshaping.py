@@ -25,8 +25,8 @@ __all__ = [
     "secant_stiffness",
     "tangent_compliance",
     "tangent_stiffness",
-    "torque_from_actuator_angle",
     "tendon_displacement",
+    "torque_from_actuator_angle",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -50,7 +50,9 @@ def free_joints(model: FingerModel, ta_nmm: ArrayLike) -> NDArray[np.bool_]:
 def joint_angles(model: FingerModel, ta_nmm: ArrayLike) -> FloatArray:
     """(..., n) joint angles θ_j (rad) in preshaping equilibrium at actuation torque T_a."""
     ta = np.asarray(ta_nmm, dtype=float)[..., None]
-    return np.maximum(0.0, model.transmission * ta / model.stiffness_nmm_per_rad - model.preload_rad)
+    return np.maximum(
+        0.0, model.transmission * ta / model.stiffness_nmm_per_rad - model.preload_rad
+    )
 
 
 def actuator_angle(model: FingerModel, ta_nmm: ArrayLike) -> FloatArray:
@@ -105,5 +107,11 @@ def torque_from_actuator_angle(model: FingerModel, theta_a_rad: ArrayLike) -> Fl
     ab = np.append(ab, actuator_angle(model, t_hi))
     # np.interp needs strictly increasing x for a well-defined answer at flats: keep the
     # first torque of each repeated angle (the lowest torque reaching it).
-    keep = np.concatenate([[True], np.diff(ab) > 0])
-    return np.interp(np.maximum(th, 0.0), ab[keep], tb[keep])
+    # Flats (nothing moves) only occur at the start, θ_a = 0, where every torque up to the
+    # first breakaway holds the finger open. Keep the last torque of each run of equal
+    # angles so that the segment after a flat starts at the right breakaway torque, and
+    # answer the lowest torque (the first breakpoint) on the flat itself.
+    keep = np.concatenate([np.diff(ab) > 0, [True]])
+    a = np.maximum(th, 0.0)
+    t = np.interp(a, ab[keep], tb[keep])
+    return np.where(a <= ab[0], tb[0], t)

@@ -74,8 +74,15 @@ def contact_rates(
     gcg = (G * C * G).sum(-1)
     safe = gcg > 0
     df = np.where(safe, xcg / np.where(safe, gcg, 1.0), 0.0)
-    dtheta = C * (X - G * df[..., None])
-    inv_kc = xcx - df * xcg
+    resid = X - G * df[..., None]
+    dtheta = C * resid
+    # 1/K_c = XᵀCX − (XᵀCΓ)²/(ΓᵀCΓ) = Σ C_j (X_j − Γ_j df)²: the same number written as a
+    # sum of non-negative terms, which cannot cancel to a negative (or a spurious finite
+    # huge) K_c when the contact locks nearly every compliant joint.
+    inv_kc = (C * resid * resid).sum(-1)
+    # A contact that locks every compliant joint leaves only rounding (~eps² of XᵀCX) here:
+    # that is a rigid finger, K_c = +inf, not a huge finite number.
+    inv_kc = np.where(inv_kc <= 1e-24 * xcx, 0.0, inv_kc)
     with np.errstate(divide="ignore"):
         kc = 1.0 / inv_kc
     return dtheta, df, kc
@@ -119,7 +126,8 @@ def kc_eq30(model: FingerModel, ta_nmm: float, link: int, c_mm: float) -> float:
     X = model.transmission
     G_i = gamma_row(model, theta, link, c_mm)
     if not np.any(G_i[cols] != 0):
-        return float(1.0 / np.sum(X[cols] ** 2 / model.stiffness_nmm_per_rad[cols]))
+        with np.errstate(divide="ignore"):  # nothing moves at all: K_c = +inf, as closed form
+            return float(1.0 / np.sum(X[cols] ** 2 / model.stiffness_nmm_per_rad[cols]))
     owner = cols[cols <= i].max()  # the turning joint whose rigid segment carries link i
     rows = [i if m == owner else m for m in cols]
     J = np.empty((len(rows), len(cols)))
@@ -134,7 +142,8 @@ def kc_eq30(model: FingerModel, ta_nmm: float, link: int, c_mm: float) -> float:
     B = np.vstack([J_star, np.zeros((1, len(cols)))])
     dtheta = np.linalg.solve(A, B @ X[cols])
     del n
-    return float(1.0 / (X[cols] @ dtheta))
+    with np.errstate(divide="ignore"):  # the contact locks every moving joint: K_c = +inf
+        return float(1.0 / (X[cols] @ dtheta))
 
 
 def kc_table(
@@ -157,7 +166,6 @@ def kc_table(
         kc = kc_first_contact(model, ta[:, None], int(link), fr[None, :] * L)  # (nt, nf)
         blocks.append(kc)
     kc_all = np.stack(blocks, axis=1)  # (nt, nl, nf)
-    nt, nl, nf = kc_all.shape
     link_col = np.broadcast_to(lk[None, :, None], kc_all.shape).reshape(-1)
     return {
         "ta_nmm": np.broadcast_to(ta[:, None, None], kc_all.shape).reshape(-1).copy(),

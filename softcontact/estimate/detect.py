@@ -1,0 +1,371 @@
+"""Contact detection and K_c measurement for one finger's closing (paper §5.1, §6; model.md §7).
+
+Input is the ingested actuation table of one (log, finger): time, motor current and angle,
+and the filtered actuation torque T_a and actuator angle θ_a. The steps:
+
+1. **Closing.** No motion (θ_a span below ``min_motion_rad``) ends here with ``no_motion``.
+   The closing runs from motion start to the largest θ_a; the rest before it and any hold
+   after it do not take part. Within the closing the motor turns one way, so its friction
+   current is compensated with a constant sign (a dead-band flicker of the sign at slow
+   speeds would otherwise jump T_a by 2·i_f·gain).
+2. **Detection** on the part of the closing where every elastic joint turns (past the
+   model's breakaway angle, so the preload-overcoming kink is not mistaken for contact).
+   Every candidate instant k gets a continuous hinge of T_a on θ_a over local windows
+   (``pre_window_nmm`` before, ``kc_window_nmm`` after). Contact is the first k whose
+   stiffness ratio s_post/s_pre exceeds ``min_stiffness_ratio`` by more than
+   ``min_significance`` standard errors and whose departure from the preshaping line, θ_a
+   falling behind it, exceeds ``detect_threshold_rad`` once T_a has risen
+   ``detect_persist_nmm`` further — persistently, beyond what noise explains.
+3. **Refinement** backwards to where the departure starts: a change-point search in a
+   fixed window around the first detection, minimising the profile likelihood of two
+   continuous hinges fitted at once — T_a on θ_a (the stiffness jump, seen in any drive) and
+   θ_a on time (the speed drop, sharp under a torque ramp because the encoder is far less
+   noisy than the current).
+4. **K_c** is the robust (Huber) slope of T_a on θ_a over the ``kc_window_nmm`` after the
+   refined instant, on unfiltered samples (white noise, honest uncertainty). With
+   ``self_calibrate`` it is divided by g = s_pre / K_t,model, the measured over the model
+   preshaping tangent stiffness, which cancels gain errors of the current-to-torque
+   conversion (efficiency, torque constant) — the slope ratio does not depend on them.
+5. **Classification** of K_c against the model tables at the contact configuration — the
+   preshaping configuration at the measured θ_a, which the encoder knows better than the
+   current knows T_a — in :mod:`softcontact.estimate.classify`; contact force from Eq. 12 at
+   the end of the K_c window.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softcontact.config import ActuatorConfig, EstimateConfig
+from softcontact.estimate.classify import KcTable, classify_kc
+from softcontact.estimate.fitting import hinge_scan, line_fit
+from softcontact.model import (
+    FingerModel,
+    actuator_angle,
+    breakaway_torques,
+    contact_force,
+    contact_rates,
+    free_joints,
+    joint_angles,
+    tangent_stiffness,
+    torque_from_actuator_angle,
+)
+
+__all__ = ["EstimatorContext", "FingerEstimate", "estimate_finger"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class EstimatorContext:
+    """Everything the per-finger estimator needs, derived once from the pipeline."""
+
+    model: FingerModel
+    settings: EstimateConfig
+    #: N·mm of T_a per A of motor current: N·η·k_M·(r_1/r_s).
+    gain_nmm_per_a: float
+    friction_current_a: float
+    #: θ_a per motor radian: (r_s/r_1)/N.
+    theta_per_motor_rad: float
+    #: Final tangent stiffness of the free curve (every joint turning), N·mm/rad.
+    kt_nmm_per_rad: float
+    #: θ_a at which the last elastic joint leaves its stop.
+    theta_break_rad: float
+    ta_break_nmm: float
+    kc_table: KcTable
+
+    @classmethod
+    def build(
+        cls, model: FingerModel, actuator: ActuatorConfig, settings: EstimateConfig
+    ) -> EstimatorContext:
+        r1 = float(model.moment_arm_mm[0])
+        gain = (
+            actuator.gear_ratio
+            * actuator.efficiency
+            * actuator.torque_constant_mnm_per_a
+            * (r1 / actuator.spool_radius_mm)
+        )
+        tb = float(np.max(breakaway_torques(model)))
+        return cls(
+            model=model,
+            settings=settings,
+            gain_nmm_per_a=gain,
+            friction_current_a=actuator.friction_current_a,
+            theta_per_motor_rad=(actuator.spool_radius_mm / r1) / actuator.gear_ratio,
+            kt_nmm_per_rad=float(tangent_stiffness(model, tb + 1.0)),
+            theta_break_rad=float(actuator_angle(model, tb)),
+            ta_break_nmm=tb,
+            kc_table=KcTable.build(model),
+        )
+
+
+@dataclass
+class FingerEstimate:
+    """One row of contacts.parquet (see :data:`softcontact.schema.CONTACTS`) plus traces."""
+
+    contact_detected: bool = False
+    status: str = "ok"
+    message: str = ""
+    t_contact_s: float | None = None
+    ta_contact_nmm: float | None = None
+    theta_a_contact_rad: float | None = None
+    kc_measured_nmm_per_rad: float | None = None
+    kc_sd_nmm_per_rad: float | None = None
+    kc_model_nmm_per_rad: float | None = None
+    phalanx: str | None = None
+    link: int | None = None
+    position_fraction: float | None = None
+    position_fraction_lo: float | None = None
+    position_fraction_hi: float | None = None
+    dip_position: str | None = None
+    confidence: float = 0.0
+    p_mcp: float | None = None
+    p_pip: float | None = None
+    p_dip: float | None = None
+    contact_force_n: float | None = None
+    #: Per-sample traces: ka_nmm_per_rad, residual_rad, segment.
+    traces: dict[str, Any] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        d = {k: v for k, v in self.__dict__.items() if k != "traces"}
+        return d
+
+
+def _first_at_least(envelope: FloatArray, values: FloatArray) -> NDArray[np.int64]:
+    """Index of the first sample whose (non-decreasing) envelope reaches each value."""
+    return np.searchsorted(envelope, values, side="left").astype(np.int64)
+
+
+def estimate_finger(
+    t_s: FloatArray,
+    current_a: FloatArray,
+    motor_position_rad: FloatArray,
+    ta_nmm: FloatArray,
+    theta_a_rad: FloatArray,
+    direction: NDArray[np.integer],
+    *,
+    ctx: EstimatorContext,
+) -> FingerEstimate:
+    """Estimate the contact state of one closing. Arrays are per sample, time-ordered."""
+    cfg = ctx.settings
+    model = ctx.model
+    t = np.asarray(t_s, dtype=float)
+    cur = np.asarray(current_a, dtype=float)
+    phi = np.asarray(motor_position_rad, dtype=float)
+    ta_f = np.asarray(ta_nmm, dtype=float)
+    th_f = np.asarray(theta_a_rad, dtype=float)
+    dirn = np.asarray(direction, dtype=float)
+    n = t.size
+    est = FingerEstimate()
+    est.traces = _traces(ctx, ta_f, th_f, n)
+    if n < 10 or not all(np.all(np.isfinite(a)) for a in (t, cur, phi, ta_f, th_f)):
+        est.status = "bad_input"
+        est.message = "fewer than 10 samples or non-finite values"
+        return est
+
+    span = float(th_f.max() - th_f.min())
+    i_end = int(np.argmax(th_f))
+    start_level = 0.25 * cfg.min_motion_rad
+    above = np.flatnonzero(th_f[: i_end + 1] > start_level)
+    if span < cfg.min_motion_rad or above.size == 0 or th_f[i_end] < cfg.min_motion_rad:
+        est.status = "no_motion"
+        est.message = f"actuator moved {span:.4f} rad (< {cfg.min_motion_rad} rad)"
+        est.traces["segment"][:] = "rest"
+        return est
+    i0 = int(above[0])
+    seg = est.traces["segment"]
+    seg[:i0] = "rest"
+    seg[i0 : i_end + 1] = "preshaping"
+    seg[i_end + 1 :] = "rest"
+
+    # --- closing signals with a constant friction sign -------------------------------
+    sl = slice(i0, i_end + 1)
+    gain = ctx.gain_nmm_per_a
+    # The ingested T_a is filter(current)·gain − gain·i_f·sgn; undo the per-sample sign.
+    tf = ta_f[sl] + gain * ctx.friction_current_a * (dirn[sl] - 1.0)
+    traw = gain * (cur[sl] - ctx.friction_current_a)
+    phi0 = float(np.median(phi - th_f / ctx.theta_per_motor_rad))
+    thraw = (phi[sl] - phi0) * ctx.theta_per_motor_rad
+    thf = th_f[sl]
+    tt = t[sl]
+    env = np.maximum.accumulate(tf)
+
+    # --- detection in the all-joints-turning region -------------------------------
+    r0 = int(np.searchsorted(np.maximum.accumulate(thf), ctx.theta_break_rad + 0.03))
+    m = thf.size
+    if m - r0 < 30:
+        est.status = "too_short"
+        est.message = "the closing ends before every joint turns; nothing to compare"
+        return est
+    W_pre, W_post = cfg.pre_window_nmm, cfg.kc_window_nmm
+    stride = max(1, (m - r0) // 1500)
+    k = np.arange(r0 + 3, m - 3, stride, dtype=np.int64)
+    if k.size == 0:
+        est.status = "too_short"
+        est.message = "too few samples in the closing"
+        return est
+    lo = np.maximum(_first_at_least(env, env[k] - W_pre), r0)
+    hi = np.minimum(_first_at_least(env, env[k] + W_post), m)
+    fit = hinge_scan(thraw, traw, k, lo, hi)
+    s1, s2 = fit.slope_pre, fit.slope_post
+    se = np.sqrt(
+        np.maximum(fit.var_slope_pre * cfg.min_stiffness_ratio**2 + fit.var_slope_post, 1e-300)
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = (s2 - cfg.min_stiffness_ratio * s1) / se
+    passing = np.flatnonzero(np.isfinite(z) & (z > cfg.min_significance) & (s1 > 0))
+    found = None
+    for idx in passing[:200]:
+        kk = int(k[idx])
+        # Persistent departure: θ_a behind the preshaping line once T_a rose further.
+        tk, v, sp = env[kk], fit.value[idx], s1[idx]
+        lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
+        hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
+        if hi_p - lo_p < 5:
+            hi_p = min(m, lo_p + 5)
+        if lo_p >= m - 2:
+            continue
+        line_theta = thraw[kk] + (tf[lo_p:hi_p] - v) / sp
+        dep = line_theta - thf[lo_p:hi_p]
+        if (
+            np.median(dep) > cfg.detect_threshold_rad
+            and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
+        ):
+            found = kk
+            break
+    if found is None:
+        # No contact. A stiffening that starts too close to the end to confirm is named.
+        tail = passing[k[passing] > m - 0.1 * (m - r0)] if passing.size else passing
+        if tail.size:
+            est.status = "too_short"
+            est.message = "stiffening at the very end of the closing; too short to confirm"
+        est.traces["segment"][sl] = "preshaping"
+        return est
+
+    # --- refinement: change point around the first detection -------------------------
+    kc_idx = found
+    for _ in range(3):
+        tk = env[kc_idx]
+        wlo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
+        whi = min(int(_first_at_least(env, np.array([tk + W_post]))[0]) + 1, m)
+        cand_lo = max(int(_first_at_least(env, np.array([tk - 0.75 * W_pre]))[0]), wlo + 5)
+        cand_hi = min(int(_first_at_least(env, np.array([tk + 0.5 * W_post]))[0]), whi - 5)
+        if cand_hi <= cand_lo:
+            break
+        kk = np.arange(cand_lo, cand_hi, dtype=np.int64) - wlo
+        lo_a = np.zeros(kk.shape, dtype=np.int64)
+        hi_a = np.full(kk.shape, whi - wlo, dtype=np.int64)
+        w = slice(wlo, whi)
+        plane = hinge_scan(thraw[w], traw[w], kk, lo_a, hi_a)
+        timed = hinge_scan(tt[w], thraw[w], kk, lo_a, hi_a)
+        score = np.log(np.maximum(plane.rss, 1e-300)) + np.log(np.maximum(timed.rss, 1e-300))
+        # Only stiffening hinges are contacts.
+        score = np.where(plane.slope_post > plane.slope_pre, score, np.inf)
+        if not np.any(np.isfinite(score)):
+            break
+        kk = kk + wlo
+        new = int(kk[int(np.argmin(score))])
+        if new == kc_idx:
+            break
+        kc_idx = new
+
+    est.contact_detected = True
+    seg[i0 + kc_idx :] = "contact"
+    est.t_contact_s = float(tt[kc_idx])
+    theta_c = float(thraw[kc_idx])
+    est.theta_a_contact_rad = theta_c
+    tk = float(env[kc_idx])
+
+    # --- K_c over the window after contact ----------------------------------------
+    post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
+    reached = float(env[min(post_hi, m - 1)] - tk)
+    post = slice(kc_idx, min(post_hi + 1, m))
+    pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
+    pre = slice(pre_lo, kc_idx + 1)
+    pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
+    est.ta_contact_nmm = (
+        float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tf[kc_idx])
+    )
+    if post_hi >= m or reached < 0.95 * W_post:
+        est.status = "too_short"
+        est.message = f"T_a rose only {reached:.2f} N·mm after contact (K_c window {W_post} N·mm)"
+        return est
+    post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
+    g, g_sd = 1.0, 0.0
+    pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
+    if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
+        g = pre_fit.slope / ctx.kt_nmm_per_rad
+        g_sd = pre_fit.slope_sd / ctx.kt_nmm_per_rad
+        if not 0.5 <= g <= 2.0:
+            est.message = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
+            g, g_sd = 1.0, 0.0
+    kc = post_fit.slope / g
+    kc_sd = math.hypot(post_fit.slope_sd / g, post_fit.slope * g_sd / g**2)
+    est.kc_measured_nmm_per_rad = float(kc)
+    est.kc_sd_nmm_per_rad = float(kc_sd)
+    if not (math.isfinite(kc) and kc > 0):
+        est.status = "bad_input"
+        est.message = "K_c fit failed (no θ_a motion after contact)"
+        return est
+
+    # --- classification at the contact configuration -------------------------------
+    ta_lookup = float(torque_from_actuator_angle(model, theta_c))
+    cls = classify_kc(
+        model,
+        ta_lookup,
+        kc,
+        kc_sd,
+        model_rel_uncertainty=cfg.model_rel_uncertainty,
+        dip_ab_boundary=cfg.dip_ab_boundary,
+        fractions=ctx.kc_table.fractions,
+        grid=ctx.kc_table.at(ta_lookup),
+    )
+    est.phalanx = cls.phalanx
+    est.link = cls.link
+    est.position_fraction = cls.fraction
+    est.position_fraction_lo = cls.fraction_lo
+    est.position_fraction_hi = cls.fraction_hi
+    est.dip_position = cls.dip_position
+    est.kc_model_nmm_per_rad = cls.kc_model_nmm_per_rad
+    est.confidence = cls.confidence
+    est.p_mcp = cls.probabilities["MCP"]
+    est.p_pip = cls.probabilities["PIP"]
+    est.p_dip = cls.probabilities["DIP"]
+    if cls.out_of_range:
+        est.status = "kc_out_of_range"
+        est.message = (
+            f"K_c {kc:.1f} N·mm/rad is outside every phalanx's model range at "
+            f"T_a {ta_lookup:.1f} N·mm"
+        )
+    elif cls.confidence < cfg.min_confidence:
+        est.status = "ambiguous"
+        est.message = "K_c fits several phalanges: " + ", ".join(
+            f"{p} {v:.2f}" for p, v in cls.probabilities.items() if v > 0.01
+        )
+
+    # --- contact force (Eq. 12) at the end of the K_c window -----------------------
+    d_ta = (post_fit.slope * (float(thraw[post].max()) - theta_c)) / g
+    c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
+    theta0 = joint_angles(model, ta_lookup)
+    free = free_joints(model, ta_lookup)
+    dtheta, _, _ = contact_rates(model, theta0, free, cls.link, c_mm)
+    est.contact_force_n = float(
+        contact_force(model, theta0 + dtheta * d_ta, ta_lookup + d_ta, cls.link, c_mm)
+    )
+    return est
+
+
+def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) -> dict[str, Any]:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ka = np.where(theta > 0.02, ta / theta, np.nan)
+    residual = actuator_angle(ctx.model, np.maximum(ta, 0.0)) - theta
+    return {
+        "ka_nmm_per_rad": ka,
+        "residual_rad": residual,
+        "segment": np.full(n, "preshaping", dtype=object),
+    }

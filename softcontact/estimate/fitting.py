@@ -1,0 +1,169 @@
+"""Vectorised least-squares kernels of the estimator: lines and continuous hinges.
+
+A *hinge* is a continuous two-segment line, y = a + b·(x − x_k) + c·(x − x_k)·[i > k], with
+the break at sample k. :func:`hinge_scan` fits every candidate break of a batch at once from
+cumulative sums (O(n + candidates), no Python loop over samples), which makes the
+change-point search of :mod:`softcontact.estimate.detect` cheap on long logs.
+
+Pure numpy; arrays in, arrays out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["HingeFit", "LineFit", "hinge_scan", "line_fit", "noise_sd"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class HingeFit:
+    """Per-candidate hinge fits (all arrays of the candidates' shape)."""
+
+    value: FloatArray  # fitted y at the break
+    slope_pre: FloatArray
+    slope_post: FloatArray
+    rss: FloatArray
+    n: IntArray
+    var_slope_pre: FloatArray  # with the residual variance of each fit
+    var_slope_post: FloatArray
+
+
+@dataclass(frozen=True)
+class LineFit:
+    intercept: float  # y at x = x0
+    slope: float
+    slope_sd: float
+    residual_sd: float
+    n: int
+
+
+def _cumsums(x: FloatArray, y: FloatArray) -> tuple[FloatArray, ...]:
+    def c(v: FloatArray) -> FloatArray:
+        out = np.empty(v.size + 1)
+        out[0] = 0.0
+        np.cumsum(v, out=out[1:])
+        return out
+
+    return c(np.ones_like(x)), c(x), c(x * x), c(y), c(x * y), c(y * y)
+
+
+def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntArray) -> HingeFit:
+    """Fit a continuous hinge at each candidate break ``k`` over samples ``lo ≤ i < hi``.
+
+    Samples ``lo..k`` form the first segment and ``k+1..hi−1`` the second. ``x`` and ``y``
+    are 1-D of equal length; ``k``, ``lo``, ``hi`` integer arrays of one shape. Candidates
+    with fewer than 3 samples on either side get ``rss = inf``.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    # Centre for numerical stability of the cumulative sums.
+    x0 = float(np.mean(x)) if x.size else 0.0
+    y0 = float(np.mean(y)) if y.size else 0.0
+    xc = x - x0
+    yc = y - y0
+    C0, C1, C2, Cy, Cxy, Cyy = _cumsums(xc, yc)
+    k = np.asarray(k, dtype=np.int64)
+    lo = np.asarray(lo, dtype=np.int64)
+    hi = np.asarray(hi, dtype=np.int64)
+
+    def seg(c: FloatArray, a: IntArray, b: IntArray) -> FloatArray:
+        return c[b] - c[a]
+
+    # pre: lo..k  -> [lo, k+1);  post: k+1..hi-1 -> [k+1, hi)
+    P = [seg(c, lo, k + 1) for c in (C0, C1, C2, Cy, Cxy, Cyy)]
+    Q = [seg(c, k + 1, hi) for c in (C0, C1, C2, Cy, Cxy, Cyy)]
+    xk = xc[k]
+
+    # Sums of d = x − x_k, d², d·y over each part.
+    def moments(S: list[FloatArray]) -> tuple[FloatArray, ...]:
+        n0, s1, s2, sy, sxy, syy = S
+        d1 = s1 - xk * n0
+        d2 = s2 - 2.0 * xk * s1 + xk * xk * n0
+        dy = sxy - xk * sy
+        return n0, d1, d2, sy, dy, syy
+
+    pn, pd1, pd2, py, pdy, pyy = moments(P)
+    qn, qd1, qd2, qy, qdy, qyy = moments(Q)
+    n = pn + qn
+    # Symmetric 3×3 normal equations [[a, b, c], [b, d, e], [c, e, e]] (note A22 = A12 = Σd²
+    # over the post part), solved in closed form by cofactors: batched np.linalg is slow for
+    # many tiny systems.
+    a11, a12, a13 = n, pd1 + qd1, qd1
+    a22, a23, a33 = pd2 + qd2, qd2, qd2
+    c11 = a22 * a33 - a23 * a23
+    c12 = a13 * a23 - a12 * a33
+    c13 = a12 * a23 - a13 * a22
+    c22 = a11 * a33 - a13 * a13
+    c23 = a12 * a13 - a11 * a23
+    c33 = a11 * a22 - a12 * a12
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    ok = (pn >= 3) & (qn >= 3)
+    scale = np.maximum(np.abs(a11 * a22 * a33), 1e-300)
+    good = ok & (np.abs(det) > 1e-12 * scale)
+    inv_det = np.where(good, 1.0 / np.where(good, det, 1.0), 0.0)
+    b1, b2, b3 = py + qy, pdy + qdy, qdy
+    beta1 = (c11 * b1 + c12 * b2 + c13 * b3) * inv_det
+    beta2 = (c12 * b1 + c22 * b2 + c23 * b3) * inv_det
+    beta3 = (c13 * b1 + c23 * b2 + c33 * b3) * inv_det
+    rss = (pyy + qyy) - (beta1 * b1 + beta2 * b2 + beta3 * b3)
+    rss = np.where(good, np.maximum(rss, 0.0), np.inf)
+    dof = np.maximum(n - 3, 1)
+    s2 = np.where(good, rss / dof, np.inf)
+    # Var(β2 + β3) = σ² (inv22 + 2 inv23 + inv33); Var(β2) = σ² inv22.
+    var_post = s2 * (c22 + 2.0 * c23 + c33) * inv_det
+    var_pre = s2 * c22 * inv_det
+    return HingeFit(
+        value=beta1 + y0,
+        slope_pre=beta2,
+        slope_post=beta2 + beta3,
+        rss=rss,
+        n=n.astype(np.int64),
+        var_slope_pre=var_pre,
+        var_slope_post=var_post,
+    )
+
+
+def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = True) -> LineFit:
+    """Least-squares line y = a + s·(x − x0), with Huber reweighting when ``robust``.
+
+    The slope's SD is the usual (XᵀWX)⁻¹ σ² with σ from the (robust) residual scale.
+    """
+    x = np.asarray(x, dtype=float) - x0
+    y = np.asarray(y, dtype=float)
+    n = x.size
+    if n < 3:
+        return LineFit(float("nan"), float("nan"), float("nan"), float("nan"), n)
+    w = np.ones(n)
+    for _ in range(3 if robust else 1):
+        sw = w.sum()
+        xm = (w * x).sum() / sw
+        ym = (w * y).sum() / sw
+        sxx = (w * (x - xm) ** 2).sum()
+        if sxx <= 0:
+            return LineFit(float(ym), float("nan"), float("nan"), float("nan"), n)
+        s = (w * (x - xm) * (y - ym)).sum() / sxx
+        a = ym - s * xm
+        r = y - a - s * x
+        scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) or float(np.std(r)) or 1e-12
+        if not robust:
+            break
+        u = np.abs(r) / (1.345 * scale)
+        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+    sigma = float(np.sqrt((w * r**2).sum() / max(w.sum() - 2.0, 1.0)))
+    slope_sd = sigma / np.sqrt(sxx) if sxx > 0 else float("nan")
+    return LineFit(float(a), float(s), float(slope_sd), sigma, n)
+
+
+def noise_sd(y: FloatArray) -> float:
+    """White-noise SD of a smooth signal from its second differences (robust, MAD based)."""
+    y = np.asarray(y, dtype=float)
+    if y.size < 5:
+        return float("nan")
+    d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
