@@ -3,11 +3,20 @@
 The model's first-contact K_c (model.md §5) at the measured contact configuration is
 evaluated on a grid of links × fractions; each grid point explains the measured K_c with a
 Gaussian likelihood of variance σ_fit² + (ρ·K_model)² (fit uncertainty plus a relative model
-uncertainty ρ). With a uniform prior along each phalanx's length and a uniform prior over
-phalanges, the posterior of each phalanx is its summed likelihood. The confidence is the
-winning posterior; where two phalanges' K_c ranges overlap (model.md §5 at high torque,
-contacts next to a joint) it is low and the estimate says ``ambiguous`` instead of guessing
-confidently. Link-level guesses within the MCP phalanx carry little information (links 1–4
+uncertainty ρ).
+
+- The **call** (phalanx, link, fraction) maximises the posterior with a uniform prior along
+  each phalanx's length and over phalanges: p(P) ∝ Σ_{points on P} w·likelihood. These are
+  the reported ``p_mcp``, ``p_pip``, ``p_dip``.
+- The **confidence** is that posterior of the call. Where the measured K_c (±1σ) falls in
+  the overlap of two phalanges' model ranges (model.md §5: above ~22 N·mm the DIP values
+  fall into the PIP ones) the call is structurally ambiguous, whatever the prior says: the
+  confidence is then capped by the profile share ℓ_call / Σ_P ℓ_P (ℓ_P the best likelihood
+  anywhere on phalanx P, near 1/2 inside an overlap), and ``overlap`` is set so the
+  estimate says ``ambiguous`` rather than give a confident guess. MCP and PIP ranges do not
+  overlap (a 3 % gap), but the gap is narrower than a typical K_c uncertainty: contacts next
+  to the PIP joint get a lower posterior, and below ``min_confidence`` they too are
+  ``ambiguous``. Link-level guesses within the MCP phalanx carry little information (links 1–4
 differ by under 6 %), which the fraction interval shows.
 
 Pure numpy.
@@ -43,6 +52,8 @@ class Classification:
     p_dip_a: float | None
     #: True when the measured K_c lies far outside every phalanx's model range.
     out_of_range: bool
+    #: True when K_c falls where two phalanges' model ranges overlap.
+    overlap: bool = False
 
 
 def model_kc_grid(
@@ -139,6 +150,19 @@ def classify_kc(
     total = sum(per_phalanx.values())
     probs = {p: v / total for p, v in per_phalanx.items()}
     best_p = max(present, key=lambda p: probs[p])
+    confidence = probs[best_p]
+    k_sd = float(np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * kc_nmm_per_rad) ** 2))
+    ranges = {p: (float(grid[phal == p].min()), float(grid[phal == p].max())) for p in present}
+    overlap = False
+    for i, p in enumerate(present):
+        for q in present[i + 1 :]:
+            lo = max(ranges[p][0], ranges[q][0])
+            hi = min(ranges[p][1], ranges[q][1])
+            if lo < hi and kc_nmm_per_rad + k_sd >= lo and kc_nmm_per_rad - k_sd <= hi:
+                overlap = True
+    if overlap:
+        profile = {p: float(np.exp(loglik[phal == p].max() - loglik.max())) for p in present}
+        confidence = min(confidence, profile[best_p] / sum(profile.values()))
     on = np.flatnonzero(phal == best_p)
     sub = loglik[on]
     li, fi = np.unravel_index(int(np.argmax(sub)), sub.shape)
@@ -164,8 +188,9 @@ def classify_kc(
         fraction_hi=hi,
         kc_model_nmm_per_rad=float(grid[link_idx, fi]),
         probabilities=probs,
-        confidence=float(probs[best_p]),
+        confidence=float(confidence),
         dip_position=dip_pos,
         p_dip_a=p_a,
         out_of_range=out_of_range,
+        overlap=overlap,
     )

@@ -169,7 +169,11 @@ def estimate_finger(
         return est
 
     span = float(th_f.max() - th_f.min())
-    i_end = int(np.argmax(th_f))
+    # The closing ends where the unfiltered angle first reaches its maximum (the filtered
+    # one rounds the corner into the hold, where T_a may still wander at a fixed θ_a).
+    phi0 = float(np.median(phi - th_f / ctx.theta_per_motor_rad))
+    th_raw_all = (phi - phi0) * ctx.theta_per_motor_rad
+    i_end = int(np.argmax(th_raw_all >= th_raw_all.max() - 1e-3))
     start_level = 0.25 * cfg.min_motion_rad
     above = np.flatnonzero(th_f[: i_end + 1] > start_level)
     if span < cfg.min_motion_rad or above.size == 0 or th_f[i_end] < cfg.min_motion_rad:
@@ -189,8 +193,7 @@ def estimate_finger(
     # The ingested T_a is filter(current)·gain − gain·i_f·sgn; undo the per-sample sign.
     tf = ta_f[sl] + gain * ctx.friction_current_a * (dirn[sl] - 1.0)
     traw = gain * (cur[sl] - ctx.friction_current_a)
-    phi0 = float(np.median(phi - th_f / ctx.theta_per_motor_rad))
-    thraw = (phi[sl] - phi0) * ctx.theta_per_motor_rad
+    thraw = th_raw_all[sl]
     thf = th_f[sl]
     tt = t[sl]
     env = np.maximum.accumulate(tf)
@@ -242,8 +245,12 @@ def estimate_finger(
         # No contact. A stiffening that starts too close to the end to confirm is named.
         tail = passing[k[passing] > m - 0.1 * (m - r0)] if passing.size else passing
         if tail.size:
-            est.status = "too_short"
-            est.message = "stiffening at the very end of the closing; too short to confirm"
+            j = int(tail[0])
+            kk = int(k[j])
+            dep_end = thraw[kk] + (tf[-1] - fit.value[j]) / s1[j] - thf[-1]
+            if dep_end > cfg.detect_threshold_rad:
+                est.status = "too_short"
+                est.message = "stiffening at the very end of the closing; too short to confirm"
         est.traces["segment"][sl] = "preshaping"
         return est
 
@@ -342,7 +349,7 @@ def estimate_finger(
             f"K_c {kc:.1f} N·mm/rad is outside every phalanx's model range at "
             f"T_a {ta_lookup:.1f} N·mm"
         )
-    elif cls.confidence < cfg.min_confidence:
+    elif cls.overlap or cls.confidence < cfg.min_confidence:
         est.status = "ambiguous"
         est.message = "K_c fits several phalanges: " + ", ".join(
             f"{p} {v:.2f}" for p, v in cls.probabilities.items() if v > 0.01

@@ -116,8 +116,9 @@ def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntA
     dof = np.maximum(n - 3, 1)
     s2 = np.where(good, rss / dof, np.inf)
     # Var(β2 + β3) = σ² (inv22 + 2 inv23 + inv33); Var(β2) = σ² inv22.
-    var_post = s2 * (c22 + 2.0 * c23 + c33) * inv_det
-    var_pre = s2 * c22 * inv_det
+    with np.errstate(invalid="ignore"):
+        var_post = np.where(good, s2 * (c22 + 2.0 * c23 + c33) * inv_det, np.inf)
+        var_pre = np.where(good, s2 * c22 * inv_det, np.inf)
     return HingeFit(
         value=beta1 + y0,
         slope_pre=beta2,

@@ -1,0 +1,130 @@
+"""Synthetic closings with known answers for the estimator's tests.
+
+Deliberately independent of softcontact.sim and softcontact.ingest: the quasi-static path is
+the free curve up to contact and the first-order contact response after it (slope K_c from
+model.md's closed form, written out here), the sensor model is model.md §2 inverted, and
+"ingest" is a plain Butterworth filter. Exact truth, cheap to make.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.signal import butter, sosfiltfilt
+
+from softcontact.config import load_pipeline
+
+CFG = load_pipeline()
+J = CFG.finger.joints
+R = np.array([j.moment_arm_mm for j in J])
+K = np.array([j.stiffness for j in J])
+TH0 = np.array([j.preload_rad for j in J])
+L = np.array([j.link_length_mm for j in J])
+X = R / R[0]
+A = CFG.actuator
+GAIN = A.gear_ratio * A.efficiency * A.torque_constant_mnm_per_a * (R[0] / A.spool_radius_mm)
+
+
+def free_theta_a(ta):
+    ta = np.asarray(ta, dtype=float)[..., None]
+    return np.maximum(0.0, X * ta / K - TH0) @ X
+
+
+def kc_closed_form(ta, link, frac):
+    th = np.maximum(0.0, X * ta / K - TH0)
+    al = np.cumsum(th)
+    i = link - 1
+    c = frac * L[i]
+    G = np.array([c + sum(L[j] * np.cos(al[i] - al[j]) for j in range(k, i)) if k <= i else 0.0
+                  for k in range(len(J))])
+    C = np.where((X * ta / K > TH0) | (TH0 == 0), 1.0 / K, 0.0)
+    return 1.0 / (X @ (C * X) - (X @ (C * G)) ** 2 / (G @ (C * G)))
+
+
+@dataclass
+class Closing:
+    t: np.ndarray
+    current: np.ndarray
+    phi: np.ndarray
+    ta: np.ndarray
+    theta: np.ndarray
+    direction: np.ndarray
+    t_contact: float | None
+    kc: float | None
+
+
+def make_closing(
+    link=None,
+    frac=0.5,
+    tc=17.0,
+    *,
+    drive="servo",
+    noise_a=0.002,
+    seed=0,
+    fs=1000.0,
+    eff_true=None,
+    end_ta=23.0,
+    cut_after_nmm=None,
+    reopen=False,
+):
+    rng = np.random.default_rng(seed)
+    eta = A.efficiency if eff_true is None else eff_true
+    T = np.linspace(0.0, end_ta, 40001)
+    th = free_theta_a(T)
+    kc = None
+    if link is not None:
+        kc = kc_closed_form(tc, link, frac)
+        thc = float(free_theta_a(tc))
+        th = np.where(T > tc, thc + (T - tc) / kc, th)
+    if drive == "ramp":
+        rate = 4.0
+        t = np.arange(0.0, 0.5 + end_ta / rate + 0.5, 1.0 / fs)
+        Tt = np.clip((t - 0.5) * rate, 0.0, end_ta)
+        tht = np.interp(Tt, T, th)
+    else:
+        speed = 0.4
+        t = np.arange(0.0, 0.5 + th[-1] / speed + 0.5, 1.0 / fs)
+        tht = np.clip((t - 0.5) * speed, 0.0, th[-1])
+        Tt = np.interp(tht, th, T)
+    if reopen:  # close, then open back along the free curve at the same speed
+        back = tht[::-1]
+        t = np.concatenate([t, t[-1] + np.arange(1, back.size + 1) / fs])
+        tht = np.concatenate([tht, back])
+        Tt = np.concatenate([Tt, np.interp(back, th, T)])
+    t_contact = None
+    if link is not None:
+        t_contact = float(t[np.argmax(Tt > tc)])
+    if cut_after_nmm is not None:
+        keep = Tt <= tc + cut_after_nmm
+        keep[: np.argmax(keep)] = True
+        t, Tt, tht = t[keep], Tt[keep], tht[keep]
+    vel = np.gradient(tht, t)
+    sgn = np.where(vel > 1e-4, 1.0, np.where(vel < -1e-4, -1.0, 0.0))
+    g_true = A.gear_ratio * eta * A.torque_constant_mnm_per_a * (R[0] / A.spool_radius_mm)
+    cur = Tt / g_true + A.friction_current_a * sgn + rng.normal(0.0, noise_a, t.size)
+    cur = np.round(cur / 0.001) * 0.001
+    q = 2 * np.pi / A.counts_per_rev
+    phi = np.round((tht * A.gear_ratio * R[0] / A.spool_radius_mm + 2.345) / q) * q
+    sos = butter(2, 25.0, fs=fs, output="sos")
+    cf, pf = sosfiltfilt(sos, cur), sosfiltfilt(sos, phi)
+    theta = (pf - pf[:200].mean()) / A.gear_ratio * A.spool_radius_mm / R[0]
+    v = np.gradient(theta, t)
+    d = np.where(v > 0.02, 1, np.where(v < -0.02, -1, 0)).astype(np.int8)
+    ta = GAIN * (cf - A.friction_current_a * d)
+    return Closing(t, cur, phi, ta, theta, d, t_contact, kc)
+
+
+@pytest.fixture(scope="session")
+def ctx():
+    from softcontact.estimate import EstimatorContext
+    from softcontact.model import FingerModel
+
+    return EstimatorContext.build(FingerModel.from_config(CFG.finger), CFG.actuator, CFG.estimate)
+
+
+def run(ctx, c: Closing):
+    from softcontact.estimate import estimate_finger
+
+    return estimate_finger(c.t, c.current, c.phi, c.ta, c.theta, c.direction, ctx=ctx)
