@@ -1,0 +1,134 @@
+"""`softcontact estimate` on an ingested folder built in the test (schemas of schema.py)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from softcontact.cli import app
+from softcontact.estimate.commands import run_estimate
+from softcontact.io.partitions import write_partition
+from softcontact.schema import CONTACTS, LOGS, SAMPLES, TRACES
+from tests.estimate.conftest import CFG, make_closing
+
+CASES = {
+    "dip_b": dict(link=7, frac=0.8, tc=18.0, seed=1),
+    "pip": dict(link=6, frac=0.5, tc=17.0, seed=2),
+    "free": dict(link=None, seed=3),
+}
+
+
+def _ingested(root, cases=CASES, bad=("broken",)):
+    rows = []
+    for log_id, kw in cases.items():
+        c = make_closing(**kw)
+        n = c.t.size
+        table = pa.table(
+            {
+                "finger": ["index"] * n,
+                "t_s": c.t + 1.7e9,  # an epoch clock
+                "current_a": c.current,
+                "motor_position_rad": c.phi,
+                "ta_nmm": c.ta,
+                "theta_a_rad": c.theta,
+                "theta_a_velocity_rad_s": np.gradient(c.theta, c.t),
+                "direction": c.direction.astype(np.int8),
+            },
+            schema=SAMPLES,
+        )
+        write_partition(root / "samples", log_id, table)
+        rows.append(dict(log_id=log_id, finger="index", source_path=f"/x/{log_id}.csv",
+                         format="csv", sha256="0" * 64, pipeline_digest=CFG.digest,
+                         n_samples=n, rate_hz=1000.0, t_start_s=float(c.t[0]),
+                         t_end_s=float(c.t[-1]), status="ok", message=""))
+    for log_id in bad:
+        rows.append(dict(log_id=log_id, finger="index", source_path=f"/x/{log_id}.mcap",
+                         format="mcap-ros2", sha256="1" * 64, pipeline_digest=CFG.digest,
+                         n_samples=0, rate_hz=None, t_start_s=None, t_end_s=None,
+                         status="failed", message="/x/broken.mcap: chunk 3: CRC mismatch"))
+    pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), root / "logs.parquet")
+    return root
+
+
+def test_contacts_and_traces(tmp_path):
+    ing = _ingested(tmp_path / "ing")
+    out = tmp_path / "est"
+    res = run_estimate(ing, CFG, out)
+    assert res.exit_code == 3  # one log was unreadable: partial
+    contacts = pq.read_table(out / "contacts.parquet")
+    assert contacts.schema.equals(CONTACTS)
+    df = contacts.to_pandas().set_index("log_id")
+    assert df.loc["dip_b", "contact_detected"]
+    assert df.loc["dip_b", "phalanx"] == "DIP" and df.loc["dip_b", "dip_position"] == "B"
+    assert df.loc["pip", "phalanx"] == "PIP"
+    assert not df.loc["free", "contact_detected"]
+    assert pd.isna(df.loc["free", "kc_measured_nmm_per_rad"])
+    assert df.loc["broken", "status"] == "bad_input"
+    assert "CRC" in df.loc["broken", "message"]
+    # t_contact in the log's own (epoch) clock
+    assert df.loc["dip_b", "t_contact_s"] > 1.7e9
+    traces = pq.read_table(out / "traces" / "log_id=dip_b" / "part-0.parquet")
+    assert traces.schema.equals(TRACES)
+    assert set(traces.column("segment").to_pylist()) == {"rest", "preshaping", "contact"}
+    # readable as a hive dataset too
+    import pyarrow.dataset as ds
+
+    whole = ds.dataset(out / "traces", partitioning="hive").to_table()
+    assert set(whole.column("log_id").to_pylist()) == {"dip_b", "pip", "free"}
+    assert json.loads((out / "manifest.json").read_text())["written_by"] == "softcontact estimate"
+    assert not list(tmp_path.glob(".staging-*")) and not list(tmp_path.glob(".tmp-*"))
+
+
+def test_rerun_is_idempotent_and_force_recomputes(tmp_path):
+    ing = _ingested(tmp_path / "ing", bad=())
+    out = tmp_path / "est"
+    first = run_estimate(ing, CFG, out)
+    assert first.exit_code == 0
+    mtime = (out / "contacts.parquet").stat().st_mtime_ns
+    again = run_estimate(ing, CFG, out)
+    assert again.summary["skipped"]
+    assert (out / "contacts.parquet").stat().st_mtime_ns == mtime
+    forced = run_estimate(ing, CFG, out, force=True)
+    assert not forced.summary["skipped"]
+    a = pq.read_table(out / "contacts.parquet").to_pandas()
+    assert a["contact_detected"].sum() == 2
+
+
+def test_refuses_a_folder_it_did_not_write(tmp_path):
+    ing = _ingested(tmp_path / "ing", bad=())
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("do not delete")
+    r = CliRunner().invoke(app, ["estimate", str(ing), "--out", str(precious)])
+    assert r.exit_code == 1
+    assert "not written by" in r.output
+    assert (precious / "thesis.tex").read_text() == "do not delete"
+
+
+def test_cli_json_and_missing_input(tmp_path):
+    ing = _ingested(tmp_path / "ing", bad=())
+    r = CliRunner().invoke(app, ["estimate", str(ing), "--out", str(tmp_path / "e"), "--json"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout)
+    assert summary["contact_detected"] == 2 and summary["n"] == 3
+    r = CliRunner().invoke(app, ["estimate", str(tmp_path / "nope"), "--out", str(tmp_path / "e2")])
+    assert r.exit_code == 2
+    assert "no such file" in r.output
+    r = CliRunner().invoke(app, ["estimate", str(tmp_path), "--out", str(tmp_path / "e3")])
+    assert r.exit_code == 1
+    assert "no logs.parquet" in r.output
+    assert "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("log_id", ["with space", "a=b", "ünï"])
+def test_odd_log_ids_survive_partitioning(tmp_path, log_id):
+    ing = _ingested(tmp_path / "ing", cases={log_id: dict(link=5, frac=0.5, tc=17.0)}, bad=())
+    run_estimate(ing, CFG, tmp_path / "e")
+    df = pq.read_table(tmp_path / "e" / "contacts.parquet").to_pandas()
+    assert df["log_id"].tolist() == [log_id]
