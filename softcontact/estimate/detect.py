@@ -48,7 +48,6 @@ from softcontact.model import (
     FingerModel,
     actuator_angle,
     breakaway_torques,
-    contact_force,
     contact_rates,
     free_joints,
     joint_angles,
@@ -78,6 +77,9 @@ class EstimatorContext:
     theta_break_rad: float
     ta_break_nmm: float
     kc_table: KcTable
+    #: Breakpoints of the free curve θ_a(T_a) (piecewise linear), extended to 100 N·mm.
+    free_ta_nmm: FloatArray
+    free_theta_rad: FloatArray
 
     @classmethod
     def build(
@@ -101,6 +103,8 @@ class EstimatorContext:
             theta_break_rad=float(actuator_angle(model, tb)),
             ta_break_nmm=tb,
             kc_table=KcTable.build(model),
+            free_ta_nmm=(fta := np.unique(np.r_[0.0, breakaway_torques(model), 100.0])),
+            free_theta_rad=actuator_angle(model, fta),
         )
 
 
@@ -206,7 +210,7 @@ def estimate_finger(
         est.message = "the closing ends before every joint turns; nothing to compare"
         return est
     W_pre, W_post = cfg.pre_window_nmm, cfg.kc_window_nmm
-    stride = max(1, (m - r0) // 1500)
+    stride = max(1, (m - r0) // 600)
     k = np.arange(r0 + 3, m - 3, stride, dtype=np.int64)
     if k.size == 0:
         est.status = "too_short"
@@ -256,7 +260,7 @@ def estimate_finger(
 
     # --- refinement: change point around the first detection -------------------------
     kc_idx = found
-    for _ in range(3):
+    for _ in range(2):
         tk = env[kc_idx]
         wlo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
         whi = min(int(_first_at_least(env, np.array([tk + W_post]))[0]) + 1, m)
@@ -356,21 +360,22 @@ def estimate_finger(
         )
 
     # --- contact force (Eq. 12) at the end of the K_c window -----------------------
+    # f = J⁻ᵀτ with the torque imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised
+    # equilibrium after first contact (f = 0 at the contact instant).
     d_ta = (post_fit.slope * (float(thraw[post].max()) - theta_c)) / g
     c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
-    theta0 = joint_angles(model, ta_lookup)
-    free = free_joints(model, ta_lookup)
-    dtheta, _, _ = contact_rates(model, theta0, free, cls.link, c_mm)
-    est.contact_force_n = float(
-        contact_force(model, theta0 + dtheta * d_ta, ta_lookup + d_ta, cls.link, c_mm)
+    _, df_dta, _ = contact_rates(
+        model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
     )
+    est.contact_force_n = float(df_dta * d_ta)
     return est
 
 
 def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) -> dict[str, Any]:
     with np.errstate(divide="ignore", invalid="ignore"):
         ka = np.where(theta > 0.02, ta / theta, np.nan)
-    residual = actuator_angle(ctx.model, np.maximum(ta, 0.0)) - theta
+    # The free curve is piecewise linear in T_a: interpolate between its breakpoints.
+    residual = np.interp(ta, ctx.free_ta_nmm, ctx.free_theta_rad) - theta
     return {
         "ka_nmm_per_rad": ka,
         "residual_rad": residual,

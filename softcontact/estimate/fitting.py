@@ -141,7 +141,7 @@ def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = Tr
     if n < 3:
         return LineFit(float("nan"), float("nan"), float("nan"), float("nan"), n)
     w = np.ones(n)
-    for _ in range(3 if robust else 1):
+    for _ in range(2 if robust else 1):
         sw = w.sum()
         xm = (w * x).sum() / sw
         ym = (w * y).sum() / sw
