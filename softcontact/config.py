@@ -294,7 +294,14 @@ def pipeline_from_dict(data: dict[str, Any], *, source: str = "<dict>") -> Pipel
         if k not in ("name", "description"):
             raise ConfigError("unknown key", source=source, key=f"pipeline.{k}")
     flat = {**meta, **flat}
-    cfg = _build(PipelineConfig, flat, "", source)
+    try:
+        cfg = _build(PipelineConfig, flat, "", source)
+    except ConfigError as exc:
+        # name and description live under [pipeline] in the file: say so in the key.
+        if exc.key in ("name", "description") and exc.key not in data:
+            msg = str(exc).removeprefix(f"{source}: {exc.key}: ")
+            raise ConfigError(msg, source=source, key=f"pipeline.{exc.key}") from None
+        raise
     _check_pipeline(cfg, source)
     return dataclasses.replace(cfg, source=source)
 
@@ -459,6 +466,8 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
                 source=source,
                 key=f"tables.links[{i}]",
             )
+        if link in t.links[:i]:
+            raise ConfigError(f"link {link} listed twice", source=source, key=f"tables.links[{i}]")
     if cfg.actuator.efficiency > 1:
         raise ConfigError(
             f"must be <= 1, got {cfg.actuator.efficiency}", source=source, key="actuator.efficiency"

@@ -46,6 +46,8 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+        # mkstemp makes the file private (0600); give it the permissions of a normal file.
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, final)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -68,6 +70,7 @@ def staged_dir(path: str | Path) -> Iterator[Path]:
         staging = Path(
             tempfile.mkdtemp(prefix=_STAGING_PREFIX + final.name + ".", dir=final.parent)
         )
+        os.chmod(staging, 0o777 & ~_umask())
     except OSError as exc:
         raise OutputError(f"{final}: cannot create output folder ({exc.strerror})") from None
     try:
@@ -76,6 +79,12 @@ def staged_dir(path: str | Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def swap_dir_into_place(staging: Path, final: Path) -> None:

@@ -105,12 +105,11 @@ def torque_from_actuator_angle(model: FingerModel, theta_a_rad: ArrayLike) -> Fl
     t_hi = tb[-1] + k_end * (max(float(np.max(th, initial=0.0)), float(ab[-1])) + 1.0 - ab[-1])
     tb = np.append(tb, t_hi)
     ab = np.append(ab, actuator_angle(model, t_hi))
-    # np.interp needs strictly increasing x for a well-defined answer at flats: keep the
-    # first torque of each repeated angle (the lowest torque reaching it).
-    # Flats (nothing moves) only occur at the start, θ_a = 0, where every torque up to the
-    # first breakaway holds the finger open. Keep the last torque of each run of equal
-    # angles so that the segment after a flat starts at the right breakaway torque, and
-    # answer the lowest torque (the first breakpoint) on the flat itself.
+    # np.interp needs strictly increasing x. Flats (nothing moves) only occur at the start,
+    # θ_a = 0, where every torque up to the first breakaway holds the finger open. Keep the
+    # last torque of each run of equal angles so that the segment after a flat starts at
+    # the right breakaway torque, and answer the lowest torque (the first breakpoint) on
+    # the flat itself.
     keep = np.concatenate([np.diff(ab) > 0, [True]])
     a = np.maximum(th, 0.0)
     t = np.interp(a, ab[keep], tb[keep])
