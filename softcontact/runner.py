@@ -64,7 +64,12 @@ def run_all(
     texts.append(est.text)
     summary["estimate"] = {k: v for k, v in est.summary.items() if k != "contacts"}
     rep = run_report(
-        out / "estimates", cfg, out / "report", labels=labels, max_traces=max_traces
+        out / "estimates",
+        cfg,
+        out / "report",
+        labels=labels,
+        max_traces=max_traces,
+        progress=progress,
     )
     texts.append(rep.text)
     summary["report"] = rep.summary
