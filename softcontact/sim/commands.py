@@ -1,0 +1,659 @@
+"""``softcontact simulate``: closings with known truth, as a servo controller logs them.
+
+The Python API:
+
+- :func:`simulate_closing` — one finger closing, with contact on a chosen link at a chosen
+  fraction and actuation torque on a circle of chosen radius (or ``link=None``: no contact),
+  driven by a current ramp or a position servo; returns a :class:`SimulatedLog` (the logged
+  arrays, the true T_a and θ_a, and a :class:`ClosingTruth`).
+- :func:`simulate_hand` — several fingers sampled together (one log).
+- :func:`plan_simulation` / :func:`write_simulation` — the default mix of closings and the
+  folder ``OUT/logs/*``, ``OUT/labels.csv``, ``OUT/truth.csv``; :func:`run_simulate` is what
+  the CLI calls.
+
+The physics is in :mod:`~softcontact.sim.contact` (model.md §6), the drives in
+:mod:`~softcontact.sim.drives` and the actuator/sensor model in :mod:`~softcontact.sim.sensor`
+(model.md §2). Randomness comes from ``numpy.random.Generator``s seeded from the seed and the
+log's index, so the same seed gives the same bytes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softcontact.config import PipelineConfig
+from softcontact.errors import ModelError, OutputError, UsageError
+from softcontact.io.atomic import clean_stale, staged_dir
+from softcontact.model.finger import FingerModel
+from softcontact.model.preshaping import actuator_angle
+from softcontact.model.stiffness import kc_first_contact
+from softcontact.progress import NULL, Progress
+from softcontact.results import CommandResult
+from softcontact.sim.contact import ContactPath, closing_curve, place_object
+from softcontact.sim.drives import DRIVES, DriveSeries, current_ramp, position_servo
+from softcontact.sim.sensor import SensorModel, sample_times
+from softcontact.sim.writers import (
+    write_csv,
+    write_labels,
+    write_mcap_json,
+    write_mcap_ros2,
+    write_truth,
+)
+
+__all__ = [
+    "FINGER_NAMES",
+    "FORMATS",
+    "Closing",
+    "ClosingTruth",
+    "LogPlan",
+    "SimulatedLog",
+    "plan_simulation",
+    "run_simulate",
+    "simulate_closing",
+    "simulate_hand",
+    "write_simulation",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Log formats of ``--format`` and their file extensions.
+FORMATS = {"csv": ".csv", "mcap": ".mcap", "json": ".mcap"}
+#: Names of the fingers of a multi-finger log (after the pipeline's own finger).
+FINGER_NAMES = ("index", "middle", "ring", "little")
+_OWNED = {"logs", "labels.csv", "truth.csv"}
+_EPOCH_BASE_S = 1_700_000_000.0
+
+
+@dataclass(frozen=True)
+class Closing:
+    """One finger's closing: the contact asked for (``link`` None: no contact) and the drive.
+
+    ``fraction`` is the contact distance from the link's joint over its length,
+    ``ta_contact_nmm`` the actuation torque at first contact, ``radius_mm`` the object's.
+    """
+
+    finger: str
+    link: int | None
+    fraction: float | None = None
+    ta_contact_nmm: float | None = None
+    radius_mm: float | None = None
+    drive: str = "ramp"
+
+
+@dataclass(frozen=True)
+class ClosingTruth:
+    """What the simulator knows about one finger's closing (times in the log's clock)."""
+
+    finger: str
+    contact: bool
+    link: int | None
+    phalanx: str
+    position_fraction: float | None
+    dip_position: str | None
+    drive: str
+    t_contact_s: float
+    ta_contact_nmm: float  # applied T_a at the contact instant
+    ta_contact_static_nmm: float  # T_c of the quasi-static curve
+    theta_a_contact_rad: float
+    kc_model_nmm_per_rad: float
+    radius_mm: float
+    object_center_mm: tuple[float, float]
+    ta_final_nmm: float
+    stalled: bool
+    ta_first_event_nmm: float  # first change of the contact set after first contact
+    final_link: int | None
+    final_fraction: float | None
+    max_contacts: int
+    noise_a: float
+    lag_s: float
+    sample_rate_hz: float
+    t0_s: float
+    phi0_rad: float
+
+
+@dataclass(frozen=True)
+class SimulatedLog:
+    """One finger of a simulated log.
+
+    Attributes
+    ----------
+    finger : finger id.
+    t_s : (k,) sample times in the log's clock, s.
+    current_a : (k,) logged motor current, A (noise, ADC steps).
+    position_rad : (k,) logged motor shaft angle, rad (counts, arbitrary zero).
+    ta_nmm : (k,) true actuation torque, N·mm.
+    theta_a_rad : (k,) true actuator angle from rest, rad.
+    truth : the closing's truth.
+    """
+
+    finger: str
+    t_s: FloatArray
+    current_a: FloatArray
+    position_rad: FloatArray
+    ta_nmm: FloatArray
+    theta_a_rad: FloatArray
+    truth: ClosingTruth = field(repr=False)
+
+
+def _dip_position(
+    model: FingerModel, cfg: PipelineConfig, link: int, fraction: float
+) -> str | None:
+    dip_links = model.links_of("DIP")
+    if dip_links.size and link == int(dip_links.max()):
+        return "A" if fraction < cfg.estimate.dip_ab_boundary else "B"
+    return None
+
+
+def _first_event(path: ContactPath | None) -> float:
+    if path is None:
+        return float("nan")
+    first = path.in_contact[0]
+    changed = np.flatnonzero(np.any(path.in_contact != first, axis=1))
+    return float(path.ta_nmm[changed[0]]) if changed.size else float("nan")
+
+
+def simulate_hand(
+    cfg: PipelineConfig,
+    closings: Sequence[Closing],
+    *,
+    noise_a: float | None = None,
+    seed: int = 0,
+    lag_s: float | None = None,
+    sample_rate_hz: float | None = None,
+    jitter_s: float | None = None,
+    time_origin: str | float = "power_on",
+    quantised: bool = True,
+) -> tuple[SimulatedLog, ...]:
+    """Several fingers closing together, sampled on one clock (one log).
+
+    Parameters
+    ----------
+    cfg : pipeline (finger, actuator, ``[simulate]``).
+    closings : one :class:`Closing` per finger (distinct finger ids).
+    noise_a : current noise SD in A (default ``cfg.simulate.current_noise_a``).
+    seed : seed of the log's random generator (sample jitter, clock origin, position zero,
+        noise).
+    lag_s, sample_rate_hz, jitter_s : override ``[simulate]``.
+    time_origin : ``power_on`` (seconds since power-on), ``epoch`` (UNIX seconds) or a number
+        (the log's clock at its first sample).
+    quantised : apply the ADC and position-count quantisation.
+
+    Raises
+    ------
+    ModelError
+        If a contact cannot be the first one or its continuation fails (see
+        :func:`~softcontact.sim.contact.place_object`).
+    """
+    if not closings:
+        raise ModelError("no closing to simulate")
+    names = [c.finger for c in closings]
+    if len(set(names)) != len(names):
+        raise ModelError(f"finger ids repeat in one log: {names}")
+    sim = cfg.simulate
+    model = FingerModel.from_config(cfg.finger)
+    sensor = SensorModel.from_config(cfg, noise_a=noise_a)
+    lag = sim.lag_s if lag_s is None else float(lag_s)
+    rate = sim.sample_rate_hz if sample_rate_hz is None else float(sample_rate_hz)
+    jitter = sim.jitter_s if jitter_s is None else float(jitter_s)
+    sign_v = 0.25 * cfg.ingest.rest_velocity_rad_s
+    theta_target = float(actuator_angle(model, sim.final_ta_nmm))
+    plans = []
+    for c in closings:
+        if c.drive not in DRIVES:
+            raise ModelError(f"unknown drive {c.drive!r}; expected one of {', '.join(DRIVES)}")
+        ta_end = (
+            sim.final_ta_nmm
+            if c.drive == "ramp"
+            else max(sensor.ta_limit_nmm, sim.final_ta_nmm) + 0.05
+        )
+        obj = None
+        if c.link is not None:
+            if c.fraction is None or c.ta_contact_nmm is None or c.radius_mm is None:
+                raise ModelError(f"finger {c.finger}: a contact needs fraction, torque and radius")
+            if c.ta_contact_nmm >= ta_end:
+                raise ModelError(
+                    f"finger {c.finger}: contact torque {c.ta_contact_nmm} N·mm is not reached "
+                    f"by the {c.drive} drive (up to {ta_end:.2f} N·mm)"
+                )
+            obj = place_object(
+                model,
+                link=c.link,
+                fraction=c.fraction,
+                ta_contact_nmm=c.ta_contact_nmm,
+                radius_mm=c.radius_mm,
+            )
+        curve, path = closing_curve(
+            model, obj, link=c.link, ta_contact_nmm=c.ta_contact_nmm, ta_end_nmm=ta_end
+        )
+        if c.drive == "ramp":
+            motion = sim.final_ta_nmm / sim.ramp_rate_nmm_per_s
+        else:
+            th_stop = min(theta_target, float(curve.theta_a_at(sensor.ta_limit_nmm)))
+            motion = th_stop / sim.servo_speed_rad_s
+        plans.append((c, obj, curve, path, motion))
+    duration = sim.rest_s + max(p[4] for p in plans) + sim.hold_s + 3.0 * lag
+    rng = np.random.default_rng(seed)
+    t_rel = sample_times(duration, rate, jitter, rng)
+    if isinstance(time_origin, str):
+        if time_origin == "epoch":
+            t0 = round(_EPOCH_BASE_S + rng.uniform(0.0, 1e8), 3)
+        elif time_origin == "power_on":
+            t0 = round(rng.uniform(5.0, 5000.0), 3)
+        else:
+            raise ModelError(f"unknown time origin {time_origin!r}; expected power_on or epoch")
+    else:
+        t0 = float(time_origin)
+    t_log = t0 + t_rel
+    out = []
+    for c, obj, curve, path, _ in plans:
+        phi0 = float(rng.uniform(-400.0, 400.0))
+        if c.drive == "ramp":
+            d: DriveSeries = current_ramp(
+                curve,
+                t_rel,
+                rate_nmm_per_s=sim.ramp_rate_nmm_per_s,
+                final_ta_nmm=sim.final_ta_nmm,
+                rest_s=sim.rest_s,
+                lag_s=lag,
+                sign_velocity_rad_s=sign_v,
+            )
+        else:
+            d = position_servo(
+                curve,
+                t_rel,
+                speed_rad_s=sim.servo_speed_rad_s,
+                ta_limit_nmm=sensor.ta_limit_nmm,
+                theta_target_rad=theta_target,
+                rest_s=sim.rest_s,
+                lag_s=lag,
+                sign_velocity_rad_s=sign_v,
+            )
+        current, position = sensor.log(
+            d.ta_nmm, d.theta_a_rad, d.friction_sign, phi0_rad=phi0, rng=rng, quantised=quantised
+        )
+        contact = c.link is not None and np.isfinite(d.t_contact_s)
+        if contact:
+            assert c.link is not None
+            assert c.fraction is not None
+            assert c.ta_contact_nmm is not None
+            kc = float(
+                kc_first_contact(
+                    model, c.ta_contact_nmm, c.link, c.fraction * model.link_length_mm[c.link - 1]
+                )
+            )
+            final_link = int(curve.link_at(d.ta_final_nmm))
+            final_frac = float(curve.fraction_at(d.ta_final_nmm))
+        else:
+            kc = float("nan")
+            final_link, final_frac = 0, float("nan")
+        truth = ClosingTruth(
+            finger=c.finger,
+            contact=bool(contact),
+            link=c.link if contact else None,
+            phalanx=model.phalanx[c.link - 1] if contact and c.link else "none",
+            position_fraction=c.fraction if contact else None,
+            dip_position=_dip_position(model, cfg, c.link, c.fraction)
+            if contact and c.link and c.fraction is not None
+            else None,
+            drive=c.drive,
+            t_contact_s=t0 + d.t_contact_s if contact else float("nan"),
+            ta_contact_nmm=d.ta_contact_nmm if contact else float("nan"),
+            ta_contact_static_nmm=float(c.ta_contact_nmm) if contact else float("nan"),
+            theta_a_contact_rad=d.theta_a_contact_rad if contact else float("nan"),
+            kc_model_nmm_per_rad=kc,
+            radius_mm=float(c.radius_mm) if obj is not None else float("nan"),
+            object_center_mm=obj.center_mm if obj is not None else (float("nan"), float("nan")),
+            ta_final_nmm=d.ta_final_nmm,
+            stalled=d.stalled,
+            ta_first_event_nmm=_first_event(path) if contact else float("nan"),
+            final_link=final_link or None,
+            final_fraction=final_frac if final_link else None,
+            max_contacts=int(curve.n_contacts.max()),
+            noise_a=sensor.current_noise_a,
+            lag_s=lag,
+            sample_rate_hz=rate,
+            t0_s=t0,
+            phi0_rad=phi0,
+        )
+        out.append(SimulatedLog(c.finger, t_log, current, position, d.ta_nmm, d.theta_a_rad, truth))
+    return tuple(out)
+
+
+def simulate_closing(
+    cfg: PipelineConfig,
+    *,
+    link: int | None,
+    fraction: float | None = None,
+    ta_contact_nmm: float | None = None,
+    radius_mm: float | None = None,
+    drive: str = "ramp",
+    noise_a: float | None = None,
+    seed: int = 0,
+    finger: str | None = None,
+    lag_s: float | None = None,
+    sample_rate_hz: float | None = None,
+    jitter_s: float | None = None,
+    time_origin: str | float = "power_on",
+    quantised: bool = True,
+) -> SimulatedLog:
+    """One finger closing, with contact on ``link`` (1-based) or none (``link=None``).
+
+    Parameters
+    ----------
+    cfg : pipeline.
+    link, fraction, ta_contact_nmm, radius_mm : the first contact: link, distance from its
+        joint over its length, actuation torque T_c (N·mm) and object radius (mm).
+    drive : ``ramp`` (current ramp) or ``servo`` (position servo with current limit).
+    noise_a : current noise SD, A (default: pipeline; 0: off).
+    seed : random seed.
+    finger : finger id (default: the pipeline's finger name).
+    Other arguments as :func:`simulate_hand`.
+    """
+    c = Closing(finger or cfg.finger.name, link, fraction, ta_contact_nmm, radius_mm, drive)
+    return simulate_hand(
+        cfg,
+        [c],
+        noise_a=noise_a,
+        seed=seed,
+        lag_s=lag_s,
+        sample_rate_hz=sample_rate_hz,
+        jitter_s=jitter_s,
+        time_origin=time_origin,
+        quantised=quantised,
+    )[0]
+
+
+# --------------------------------------------------------------------------------------
+# The default mix and the output folder
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LogPlan:
+    """One log to write: its id, format, closings (one per finger) and generator seed."""
+
+    log_id: str
+    fmt: str
+    closings: tuple[Closing, ...]
+    seed: int
+    time_origin: str = "power_on"
+    #: Override ``[simulate]`` for this log (None: the pipeline's).
+    sample_rate_hz: float | None = None
+    jitter_s: float | None = None
+
+
+def _finger_names(cfg: PipelineConfig, k: int) -> list[str]:
+    names = [cfg.finger.name] + [f for f in FINGER_NAMES if f != cfg.finger.name]
+    names += [f"finger{j}" for j in range(len(names) + 1, k + 1)]
+    return names[:k]
+
+
+def _draw_closing(
+    cfg: PipelineConfig,
+    model: FingerModel,
+    rng: np.random.Generator,
+    kind: Any,
+    finger: str,
+    drive: str,
+) -> Closing:
+    """A feasible closing of the requested kind (``None``: no contact; a link; ``7A``/``7B``).
+
+    Resamples torque, radius and fraction until the contact is the first one and stays on
+    its link for 2·``kc_window_nmm`` after contact (so the label describes the slope an
+    estimator measures).
+    """
+    if kind is None:
+        return Closing(finger, None, drive=drive)
+    n = model.n_joints
+    last = int(model.links_of("DIP").max()) if model.links_of("DIP").size else n
+    if isinstance(kind, str):
+        link, lo, hi = last, *((0.35, 0.45) if kind.endswith("A") else (0.75, 0.85))
+    else:
+        link, lo, hi = int(kind), 0.3, 0.8
+    sim = cfg.simulate
+    sensor = SensorModel.from_config(cfg)
+    ta_end = sim.final_ta_nmm if drive == "ramp" else max(sensor.ta_limit_nmm, sim.final_ta_nmm)
+    window = 2.0 * cfg.estimate.kc_window_nmm
+    last_err = ""
+    for _ in range(60):
+        ta_c = float(np.round(rng.uniform(14.0, 21.0), 3))
+        radius = float(np.round(rng.uniform(3.0, 25.0), 2))
+        frac = float(np.round(rng.uniform(lo, hi), 3))
+        try:
+            obj = place_object(
+                model, link=link, fraction=frac, ta_contact_nmm=ta_c, radius_mm=radius
+            )
+            _, path = closing_curve(
+                model,
+                obj,
+                link=link,
+                ta_contact_nmm=ta_c,
+                ta_end_nmm=min(ta_end, ta_c + window) + 0.05,
+            )
+        except ModelError as exc:
+            last_err = str(exc)
+            continue
+        if _first_event(path) < ta_c + window:
+            last_err = "contact leaves its link too soon"
+            continue
+        return Closing(finger, link, frac, ta_c, radius, drive)
+    raise ModelError(f"no feasible contact on link {link} found ({last_err})")
+
+
+def plan_simulation(
+    cfg: PipelineConfig,
+    *,
+    n: int,
+    seed: int,
+    fmt: str,
+    fingers: int = 1,
+    first_index: int = 1,
+    prefix: str | None = None,
+) -> list[LogPlan]:
+    """The default mix of ``n`` logs (deterministic for a seed).
+
+    All links, DIP contacts near A (≈0.4) and B (≈0.8), about 15 % closings without contact,
+    contact torques 14–21 N·mm, radii 3–25 mm, both drives alternating; ``fmt`` ``mixed``
+    cycles CSV, MCAP-ROS 2 and MCAP-JSON.
+    """
+    if fmt not in (*FORMATS, "mixed"):
+        raise UsageError(f"unknown format {fmt!r}; expected csv, mcap, json or mixed")
+    if n < 1 or fingers < 1:
+        raise UsageError("--n and --fingers must be at least 1")
+    model = FingerModel.from_config(cfg.finger)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x51C0]))
+    last = int(model.links_of("DIP").max()) if model.links_of("DIP").size else model.n_joints
+    cycle: list[Any] = [f"{last}A", f"{last}B"] + [
+        j for j in range(1, model.n_joints + 1) if j != last
+    ]
+    total = n * fingers
+    n_none = round(0.15 * total)
+    kinds: list[Any] = [None] * n_none + [cycle[k % len(cycle)] for k in range(total - n_none)]
+    order = rng.permutation(total)
+    kinds = [kinds[k] for k in order]
+    names = _finger_names(cfg, fingers)
+    fmts = ["csv", "mcap", "json"] if fmt == "mixed" else [fmt]
+    pre = prefix or ("closing" if fingers == 1 else "hand")
+    plans = []
+    for k in range(n):
+        drive = DRIVES[k % 2]
+        closings = tuple(
+            _draw_closing(cfg, model, rng, kinds[k * fingers + f], names[f], drive)
+            for f in range(fingers)
+        )
+        idx = first_index + k
+        plans.append(
+            LogPlan(
+                log_id=f"{pre}_{idx:03d}",
+                fmt=fmts[k % len(fmts)],
+                closings=closings,
+                seed=int(np.random.SeedSequence([seed, idx]).generate_state(1)[0]),
+                time_origin="epoch" if k % 3 == 2 else "power_on",
+            )
+        )
+    return plans
+
+
+def _truth_row(log_id: str, fmt: str, t: ClosingTruth) -> dict[str, Any]:
+    return {
+        "log_id": log_id,
+        "finger": t.finger,
+        "format": {"csv": "csv", "mcap": "mcap-ros2", "json": "mcap-json"}[fmt],
+        "drive": t.drive,
+        "contact": t.contact,
+        "link": t.link,
+        "phalanx": t.phalanx,
+        "position_fraction": t.position_fraction,
+        "dip_position": t.dip_position,
+        "t_contact_s": t.t_contact_s,
+        "ta_contact_nmm": t.ta_contact_nmm,
+        "ta_contact_static_nmm": t.ta_contact_static_nmm,
+        "theta_a_contact_rad": t.theta_a_contact_rad,
+        "kc_model_nmm_per_rad": t.kc_model_nmm_per_rad,
+        "radius_mm": t.radius_mm,
+        "object_x_mm": t.object_center_mm[0],
+        "object_y_mm": t.object_center_mm[1],
+        "ta_final_nmm": t.ta_final_nmm,
+        "stalled": t.stalled,
+        "ta_first_event_nmm": t.ta_first_event_nmm,
+        "final_link": t.final_link,
+        "final_fraction": t.final_fraction,
+        "max_contacts": t.max_contacts,
+        "noise_a": t.noise_a,
+        "lag_s": t.lag_s,
+        "sample_rate_hz": t.sample_rate_hz,
+        "t0_s": t.t0_s,
+        "phi0_rad": t.phi0_rad,
+    }
+
+
+def _write_log(
+    path: Path, plan: LogPlan, logs: Sequence[SimulatedLog], cfg: PipelineConfig
+) -> None:
+    t = logs[0].t_s
+    names = [lg.finger for lg in logs]
+    cur = np.stack([lg.current_a for lg in logs])
+    pos = np.stack([lg.position_rad for lg in logs])
+    meta = {
+        "generator": "softcontact simulate",
+        "pipeline": cfg.name,
+        "log_id": plan.log_id,
+        "fingers": " ".join(names),
+        "drive": plan.closings[0].drive,
+        "sample_rate_hz": f"{logs[0].truth.sample_rate_hz:g}",
+    }
+    if plan.fmt == "csv":
+        write_csv(path, t, names, cur, pos, comments=meta)
+        return
+    t0 = logs[0].truth.t0_s
+    # the recorder's clock: epoch seconds, whatever the controller's stamp origin
+    log_time = t if t0 > 1e9 else _EPOCH_BASE_S + (plan.seed % 10**7) + (t - t0)
+    if plan.fmt == "mcap":
+        write_mcap_ros2(path, t, names, cur, pos, log_time_s=log_time, metadata=meta)
+    else:
+        write_mcap_json(path, t, names, cur, pos, log_time_s=log_time, metadata=meta)
+
+
+def write_simulation(
+    cfg: PipelineConfig,
+    out: Path,
+    plans: Sequence[LogPlan],
+    *,
+    noise_a: float | None = None,
+    progress: Progress = NULL,
+) -> dict[str, Any]:
+    """Simulate ``plans`` and write ``out/logs/*``, ``out/labels.csv``, ``out/truth.csv``.
+
+    ``out`` must be new, empty, or a previous simulate output (only ``logs/``,
+    ``labels.csv``, ``truth.csv``); it is replaced whole, atomically.
+    """
+    out = Path(out)
+    if out.exists():
+        if not out.is_dir():
+            raise OutputError(f"{out}: exists and is not a folder")
+        clean_stale(out)
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in _OWNED)
+        if foreign:
+            raise OutputError(
+                f"{out}: holds files simulate did not write ({foreign[0]}); "
+                "choose a new or empty folder"
+            )
+    ids = [p.log_id for p in plans]
+    if len(set(ids)) != len(ids):
+        raise UsageError("log ids repeat")
+    labels, truth = [], []
+    counts = {"csv": 0, "mcap": 0, "json": 0}
+    n_contact = 0
+    with staged_dir(out) as stage:
+        (stage / "logs").mkdir()
+        for plan in progress.track(plans, total=len(plans), description="simulate"):
+            logs = simulate_hand(
+                cfg,
+                plan.closings,
+                noise_a=noise_a,
+                seed=plan.seed,
+                time_origin=plan.time_origin,
+                sample_rate_hz=plan.sample_rate_hz,
+                jitter_s=plan.jitter_s,
+            )
+            _write_log(stage / "logs" / f"{plan.log_id}{FORMATS[plan.fmt]}", plan, logs, cfg)
+            counts[plan.fmt] += 1
+            for lg in logs:
+                t = lg.truth
+                n_contact += int(t.contact)
+                labels.append(
+                    {
+                        "log_id": plan.log_id,
+                        "finger": t.finger,
+                        "contact": t.contact,
+                        "link": t.link,
+                        "phalanx": t.phalanx,
+                        "position_fraction": t.position_fraction,
+                        "dip_position": t.dip_position,
+                    }
+                )
+                truth.append(_truth_row(plan.log_id, plan.fmt, t))
+        write_labels(stage / "labels.csv", labels)
+        write_truth(stage / "truth.csv", truth)
+    size = sum(p.stat().st_size for p in (out / "logs").iterdir())
+    return {
+        "out": str(out),
+        "logs": len(plans),
+        "closings": len(labels),
+        "contacts": n_contact,
+        "formats": {"csv": counts["csv"], "mcap-ros2": counts["mcap"], "mcap-json": counts["json"]},
+        "bytes": size,
+    }
+
+
+def run_simulate(
+    cfg: PipelineConfig,
+    out: Path,
+    *,
+    n: int,
+    seed: int,
+    fmt: str,
+    noise_ma: float | None,
+    fingers: int,
+) -> CommandResult:
+    """``softcontact simulate``: ``n`` logs of the default mix into ``out`` (see
+    :func:`plan_simulation`); ``noise_ma`` overrides the pipeline's current noise (mA)."""
+    if noise_ma is not None and noise_ma < 0:
+        raise UsageError(f"--noise-ma must be >= 0, got {noise_ma}")
+    noise_a = None if noise_ma is None else noise_ma / 1000.0
+    plans = plan_simulation(cfg, n=n, seed=seed, fmt=fmt, fingers=fingers)
+    summary = write_simulation(cfg, Path(out), plans, noise_a=noise_a)
+    summary.update({"seed": seed, "fingers": fingers, "pipeline": cfg.name})
+    f = summary["formats"]
+    text = (
+        f"simulated {summary['logs']} logs ({summary['closings']} closings, "
+        f"{summary['contacts']} with contact) into {out}/logs: {f['csv']} CSV, "
+        f"{f['mcap-ros2']} MCAP-ROS 2, {f['mcap-json']} MCAP-JSON; labels in {out}/labels.csv"
+    )
+    return CommandResult(exit_code=0, summary=summary, text=text)
