@@ -175,6 +175,14 @@ class EstimateConfig:
 
     #: Torque increase after contact over which K_c is fitted (the paper's ΔT_a), N·mm.
     kc_window_nmm: float = _pos(default=1.5)
+    #: ``secant``: the paper's ΔT_a/Δθ_a, a robust straight line over the window (reads a
+    #: few % high on the DIP, whose stiffness keeps rising after contact). ``tangent``: the
+    #: slope at the contact instant of a parabola joined to the preshaping line: unbiased,
+    #: but about twice as noisy (see the README's benchmark).
+    kc_fit: Literal["secant", "tangent"] = "secant"
+    #: Torque rise after a candidate instant over which detection compares stiffness (N·mm);
+    #: longer than the K_c window, so weak stiffness jumps stand out of heavy noise.
+    detect_window_nmm: float = _pos(default=3.0)
     #: Minimum persistent departure from the free curve, in θ_a (rad), to call contact.
     detect_threshold_rad: float = _pos(default=0.02)
     #: The departure must persist for this torque increase (N·mm).

@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 from softcontact.config import ActuatorConfig, EstimateConfig
 from softcontact.estimate.classify import KcTable, classify_kc
-from softcontact.estimate.fitting import hinge_scan, line_fit
+from softcontact.estimate.fitting import hinge_scan, kink_fit, line_fit
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -217,7 +217,7 @@ def estimate_finger(
         est.message = "too few samples in the closing"
         return est
     lo = np.maximum(_first_at_least(env, env[k] - W_pre), r0)
-    hi = np.minimum(_first_at_least(env, env[k] + W_post), m)
+    hi = np.minimum(_first_at_least(env, env[k] + max(W_post, cfg.detect_window_nmm)), m)
     fit = hinge_scan(thraw, traw, k, lo, hi)
     s1, s2 = fit.slope_pre, fit.slope_post
     se = np.sqrt(
@@ -227,7 +227,16 @@ def estimate_finger(
         z = (s2 - cfg.min_stiffness_ratio * s1) / se
     passing = np.flatnonzero(np.isfinite(z) & (z > cfg.min_significance) & (s1 > 0))
     found = None
-    for idx in passing[:200]:
+    # A long detection window lets candidates well before the kink pass too; within the
+    # run of passing candidates that follows each first one, take the strongest.
+    reach = max(W_post, cfg.detect_window_nmm)
+    tried: set[int] = set()
+    for first in passing[:200]:
+        run = passing[(passing >= first) & (env[k[passing]] <= env[k[first]] + reach)]
+        idx = int(run[np.argmax(z[run])])
+        if idx in tried:
+            continue
+        tried.add(idx)
         kk = int(k[idx])
         # Persistent departure: θ_a behind the preshaping line once T_a rose further.
         tk, v, sp = env[kk], fit.value[idx], s1[idx]
@@ -307,6 +316,10 @@ def estimate_finger(
         est.message = f"T_a rose only {reached:.2f} N·mm after contact (K_c window {W_post} N·mm)"
         return est
     post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
+    k_meas, k_sd = post_fit.slope, post_fit.slope_sd
+    if cfg.kc_fit == "tangent":
+        kink = kink_fit(thraw[pre.start : post.stop], traw[pre.start : post.stop], x0=theta_c)
+        k_meas, k_sd = kink.slope_post, kink.slope_post_sd
     g, g_sd = 1.0, 0.0
     pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
     if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
@@ -315,8 +328,8 @@ def estimate_finger(
         if not 0.5 <= g <= 2.0:
             est.message = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
             g, g_sd = 1.0, 0.0
-    kc = post_fit.slope / g
-    kc_sd = math.hypot(post_fit.slope_sd / g, post_fit.slope * g_sd / g**2)
+    kc = k_meas / g
+    kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
     est.kc_measured_nmm_per_rad = float(kc)
     est.kc_sd_nmm_per_rad = float(kc_sd)
     if not (math.isfinite(kc) and kc > 0):
@@ -362,7 +375,7 @@ def estimate_finger(
     # --- contact force (Eq. 12) at the end of the K_c window -----------------------
     # f = J⁻ᵀτ with the torque imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised
     # equilibrium after first contact (f = 0 at the contact instant).
-    d_ta = (post_fit.slope * (float(thraw[post].max()) - theta_c)) / g
+    d_ta = float(env[min(post_hi, m - 1)] - tk) / g
     c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
     _, df_dta, _ = contact_rates(
         model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm

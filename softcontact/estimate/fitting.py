@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["HingeFit", "LineFit", "hinge_scan", "line_fit", "noise_sd"]
+__all__ = ["HingeFit", "KinkFit", "LineFit", "hinge_scan", "kink_fit", "line_fit", "noise_sd"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -168,3 +168,67 @@ def noise_sd(y: FloatArray) -> float:
         return float("nan")
     d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+
+
+@dataclass(frozen=True)
+class KinkFit:
+    """A line before x0 joined continuously to a parabola after it (see :func:`kink_fit`)."""
+
+    value: float  # y at x0
+    slope_pre: float
+    slope_pre_sd: float
+    slope_post: float  # tangent slope just after x0
+    slope_post_sd: float
+    curvature: float  # b of b·(x − x0)² after x0
+    residual_sd: float
+    n: int
+
+
+def kink_fit(
+    x: FloatArray, y: FloatArray, *, x0: float, robust: bool = True, curved: bool = True
+) -> KinkFit:
+    """Fit y = a + s·d for d < 0 and y = a + k·d + b·d² for d ≥ 0, d = x − x0.
+
+    The post-contact tangent k is the slope *at* x0, free of the bias a straight line over
+    a finite window picks up when the stiffness keeps rising after contact; continuity at
+    x0 lets the well-sampled pre-contact line pin the value there. ``curved=False`` drops
+    the b term (a continuous two-segment line). Huber-reweighted when ``robust``.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    d = x - x0
+    post = d >= 0
+    cols = [np.ones_like(d), np.where(post, 0.0, d), np.where(post, d, 0.0)]
+    if curved:
+        cols.append(np.where(post, d * d, 0.0))
+    A = np.column_stack(cols)
+    n, p = A.shape
+    nan = float("nan")
+    if n < p + 3 or post.sum() < p or (~post).sum() < 3:
+        return KinkFit(nan, nan, nan, nan, nan, nan, nan, n)
+    w = np.ones(n)
+    for _ in range(3 if robust else 1):
+        sw = np.sqrt(w)
+        coef, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+        r = y - A @ coef
+        if not robust:
+            break
+        scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) or float(np.std(r)) or 1e-12
+        u = np.abs(r) / (1.345 * scale)
+        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+    sigma2 = float((w * r**2).sum() / max(w.sum() - p, 1.0))
+    try:
+        cov = sigma2 * np.linalg.inv((A * w[:, None]).T @ A)
+    except np.linalg.LinAlgError:
+        return KinkFit(nan, nan, nan, nan, nan, nan, nan, n)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return KinkFit(
+        value=float(coef[0]),
+        slope_pre=float(coef[1]),
+        slope_pre_sd=float(sd[1]),
+        slope_post=float(coef[2]),
+        slope_post_sd=float(sd[2]),
+        curvature=float(coef[3]) if curved else 0.0,
+        residual_sd=float(np.sqrt(sigma2)),
+        n=n,
+    )
