@@ -1,0 +1,204 @@
+"""Ingest: any motor log in (formats.md), a clean actuation table out (model.md §2).
+
+Layers, each usable alone:
+
+1. :mod:`softcontact.ingest.backends` — one reader per format (CSV, MCAP ROS 2 JointState,
+   MCAP JSON), each returning the canonical table :data:`softcontact.schema.CANONICAL`;
+2. :mod:`softcontact.ingest.validate` — checks every format passes (finite values, strictly
+   increasing time, gaps, enough samples);
+3. :mod:`softcontact.signal.actuation` — filtering, friction compensation, rest zero → the
+   :data:`softcontact.schema.SAMPLES` columns;
+4. :mod:`softcontact.ingest.commands` — ``softcontact ingest``: many files, logs.parquet, the
+   hive-partitioned samples dataset, reruns.
+
+:func:`read_log` runs 1–3 on one file and never raises for a bad file: it returns a
+:class:`LogRead` with a status per finger. :func:`load_log` is the short form for callers that
+want tables (calibrate, benchmarks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from softcontact.errors import InputError, ReaderError
+from softcontact.schema import SAMPLES
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from softcontact.config import PipelineConfig
+
+__all__ = ["FingerRead", "LogRead", "load_log", "read_log"]
+
+
+@dataclass(frozen=True)
+class FingerRead:
+    """One finger of one log: its status, message and (unless failed) its SAMPLES table."""
+
+    finger: str | None
+    status: str  # ok | partial | failed
+    message: str  # one line, naming the file; "" when ok
+    samples: pa.Table | None  # schema SAMPLES
+    n_samples: int = 0
+    rate_hz: float | None = None
+    t_start_s: float | None = None
+    t_end_s: float | None = None
+
+
+@dataclass(frozen=True)
+class LogRead:
+    """One log file after reading, validation and signal conditioning."""
+
+    path: Path
+    log_id: str
+    format: str | None
+    fingers: tuple[FingerRead, ...]
+
+    @property
+    def status(self) -> str:
+        """``ok`` when every finger is ok, ``failed`` when all failed, else ``partial``."""
+        states = {f.status for f in self.fingers}
+        if states == {"ok"}:
+            return "ok"
+        if states == {"failed"}:
+            return "failed"
+        return "partial"
+
+
+def _failed(path: Path, log_id: str, fmt: str | None, message: str) -> LogRead:
+    return LogRead(path, log_id, fmt, (FingerRead(None, "failed", message, None),))
+
+
+def _samples_table(finger: str, t, cur, pos, derived: dict[str, np.ndarray]) -> pa.Table:
+    from softcontact.ingest.backends import repeat_string
+
+    return pa.Table.from_arrays(
+        [
+            repeat_string(finger, len(t)),
+            pa.array(t),
+            pa.array(cur),
+            pa.array(pos),
+            pa.array(derived["ta_nmm"]),
+            pa.array(derived["theta_a_rad"]),
+            pa.array(derived["theta_a_velocity_rad_s"]),
+            pa.array(derived["direction"].astype(np.int8, copy=False)),
+        ],
+        schema=SAMPLES,
+    )
+
+
+def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None) -> LogRead:
+    """Read one motor log (any format) into per-finger SAMPLES tables.
+
+    Parameters
+    ----------
+    path : str or Path
+        A CSV or MCAP file (never modified).
+    cfg : PipelineConfig
+        The pipeline (column names, units, topics, filter and rest settings, actuator).
+    log_id : str, optional
+        Defaults to the file name without its extension.
+
+    Returns
+    -------
+    LogRead
+        Never raises for a bad file: faults become ``failed``/``partial`` statuses with
+        one-line messages naming the file, the row or message, and what is wrong.
+    """
+    from softcontact.ingest.backends import backend_for
+    from softcontact.ingest.validate import validate_finger
+    from softcontact.signal.actuation import actuation_arrays
+
+    path = Path(path)
+    log_id = path.stem if log_id is None else log_id
+    try:
+        backend = backend_for(path)
+        read = backend.read(path, cfg, log_id)
+    except ReaderError as exc:
+        return _failed(path, log_id, None, " ".join(str(exc).split()))
+    file_problems = list(read.problems)
+    table = read.table
+    fingers_col = table.column("finger")
+    names = pc.unique(fingers_col).to_pylist()
+    results: list[FingerRead] = []
+    ing = cfg.ingest
+    for name in names:
+        if len(names) == 1:
+            sub, src = table, read.source_index
+        else:
+            mask = pc.equal(fingers_col, name)
+            sub = table.filter(mask)
+            src = read.index()[mask.to_numpy(zero_copy_only=False)]
+        t = sub.column("t_s").to_numpy()
+        cur = sub.column("current_a").to_numpy()
+        pos = sub.column("motor_position_rad").to_numpy()
+        del sub
+        prefix = f"{path}: " if len(names) == 1 else f"{path}: finger {name!r}: "
+        try:
+            clean = validate_finger(
+                t,
+                cur,
+                pos,
+                src,
+                unit=read.unit,
+                min_samples=ing.min_samples,
+                max_gap_s=ing.max_gap_s,
+            )
+            derived = actuation_arrays(clean.t_s, clean.current_a, clean.motor_position_rad, cfg)
+        except (ReaderError, InputError) as exc:
+            detail = "; ".join([str(exc), *file_problems])
+            results.append(FingerRead(name, "failed", prefix + detail, None))
+            continue
+        problems = file_problems + list(clean.problems)
+        t = clean.t_s
+        samples = _samples_table(name, t, clean.current_a, clean.motor_position_rad, derived)
+        del derived
+        dt = np.diff(t)
+        results.append(
+            FingerRead(
+                name,
+                "partial" if problems else "ok",
+                prefix + "; ".join(problems) if problems else "",
+                samples,
+                n_samples=len(t),
+                rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
+                t_start_s=float(t[0]),
+                t_end_s=float(t[-1]),
+            )
+        )
+    del table
+    if not results:
+        return _failed(path, log_id, read.format, f"{path}: no samples")
+    return LogRead(path, log_id, read.format, tuple(results))
+
+
+def load_log(
+    path: str | Path, cfg: PipelineConfig, *, strict: bool = False
+) -> dict[str, pd.DataFrame]:
+    """Read one motor log into ``{finger: SAMPLES DataFrame}`` (for calibrate, benchmarks).
+
+    Parameters
+    ----------
+    path : str or Path
+        A CSV or MCAP motor log.
+    cfg : PipelineConfig
+    strict : bool
+        Raise on any problem (partial or failed finger) instead of returning what is usable.
+
+    Raises
+    ------
+    ReaderError
+        No finger could be read (or, with ``strict``, any problem), with the log's message.
+    """
+    lr = read_log(path, cfg)
+    bad = [f.message for f in lr.fingers if f.status != "ok"]
+    usable = {f.finger: f.samples.to_pandas() for f in lr.fingers if f.samples is not None}
+    if not usable or (strict and bad):
+        raise ReaderError(bad[0] if bad else f"{path}: no samples")
+    return usable  # type: ignore[return-value]

@@ -1,0 +1,203 @@
+"""Reader backends: every motor-log format of formats.md behind one small interface.
+
+Each backend module (:mod:`.csv_`, :mod:`.mcap_ros2`, :mod:`.mcap_json`) exposes one
+:class:`Backend` instance named ``BACKEND`` whose ``read(path, cfg, log_id=...)`` returns a
+:class:`ReadResult` holding the canonical table :data:`softcontact.schema.CANONICAL`
+(``log_id, finger, t_s, current_a, motor_position_rad``; SI units, motor side) — so that
+nothing downstream knows which reader ran. Units and names are converted here, from the
+pipeline file (``[ingest.csv]``, ``[ingest.mcap]``); signal conditioning is not
+(:mod:`softcontact.signal.actuation`).
+
+A backend raises :class:`~softcontact.errors.ReaderError` when nothing usable can be read,
+with a one-line message naming the file, the row or record, and the fault. When only part of
+a file is usable (a truncated MCAP, a chunk failing its CRC, messages with missing fields),
+it returns what it could read and lists what it skipped in ``ReadResult.problems``: the log's
+status then becomes ``partial``.
+
+Adding a format touches one new module and :data:`BACKENDS`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pyarrow as pa
+
+from softcontact.schema import CANONICAL
+
+if TYPE_CHECKING:
+    from softcontact.config import PipelineConfig
+
+__all__ = [
+    "MCAP_MAGIC",
+    "Backend",
+    "Problems",
+    "ReadResult",
+    "all_backends",
+    "backend_for",
+    "canonical_table",
+    "repeat_string",
+]
+
+#: The 8 bytes every MCAP file starts with.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass(frozen=True)
+class ReadResult:
+    """What a backend read from one log.
+
+    Attributes
+    ----------
+    table : pyarrow.Table
+        Schema :data:`~softcontact.schema.CANONICAL`, one row per sample and finger, in the
+        order the samples were recorded (MCAP: by log time).
+    source_index : numpy.ndarray of int64, shape (n,), or a callable returning one
+        Where each row came from, to name it in messages: the physical line of a CSV file
+        or the 1-based message number of an MCAP file (all channels, in file order). A
+        callable is evaluated only when a message needs it (see :meth:`index`).
+    unit : str
+        ``"line"`` or ``"message"``: the noun for ``source_index``.
+    format : str
+        ``csv``, ``mcap-ros2`` or ``mcap-json`` (the ``format`` column of logs.parquet).
+    problems : tuple of str
+        ``"<where>: <what>"`` phrases for parts of the file that were skipped; empty when the
+        whole file was read.
+    """
+
+    table: pa.Table
+    source_index: np.ndarray | Callable[[], np.ndarray]
+    unit: str
+    format: str
+    problems: tuple[str, ...] = ()
+
+    def index(self) -> np.ndarray:
+        """``source_index`` as an array (computing it if it is lazy)."""
+        src = self.source_index
+        return src() if callable(src) else src
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One log format: a name, a test for whether it reads a file, and the reader itself."""
+
+    #: The ``format`` value of logs.parquet.
+    name: str
+    #: ``sniff(path, head)`` → True when this backend reads the file (``head``: its first
+    #: bytes, up to 64 KiB). May open the file (the MCAP backends look at channel schemas).
+    sniff: Callable[[Path, bytes], bool]
+    #: ``read(path, cfg, log_id)`` → :class:`ReadResult`, or raises ReaderError.
+    read: Callable[[Path, PipelineConfig, str], ReadResult]
+
+
+@dataclass
+class Problems:
+    """Collects skipped parts of a file, one entry per kind with its first place and a count.
+
+    ``add("missing effort", "message 17")`` twice renders as
+    ``"message 17: missing effort (2 messages)"``.
+    """
+
+    unit: str = "message"
+    _items: dict[str, list] = field(default_factory=dict)
+
+    def add(self, what: str, where: str, count: int = 1) -> None:
+        """Record ``count`` occurrences of fault ``what``, first seen at ``where``."""
+        if count <= 0:
+            return
+        item = self._items.get(what)
+        if item is None:
+            self._items[what] = [where, count]
+        else:
+            item[1] += count
+
+    def __bool__(self) -> bool:
+        return bool(self._items)
+
+    def lines(self) -> tuple[str, ...]:
+        """The problems as ``"<first where>: <what> (<count> <unit>s)"`` phrases."""
+        out = []
+        for what, (where, count) in self._items.items():
+            tail = f" ({count} {self.unit}s)" if count > 1 else ""
+            out.append(f"{where}: {what}{tail}" if where else f"{what}{tail}")
+        return tuple(out)
+
+
+def repeat_string(value: str, n: int) -> pa.Array:
+    """A pyarrow string array of ``n`` copies of ``value``, built without Python objects."""
+    raw = value.encode("utf-8")
+    offsets = (np.arange(n + 1, dtype=np.int64) * len(raw)).astype(np.int32, copy=False)
+    if len(raw) * n >= 2**31:
+        return pa.array(np.full(n, value, dtype=object), type=pa.string())  # pragma: no cover
+    data = np.frombuffer(raw * n, dtype=np.uint8) if n and raw else np.zeros(0, np.uint8)
+    return pa.StringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data))
+
+
+def canonical_table(
+    log_id: str,
+    finger_names: list[str],
+    finger_index: np.ndarray | None,
+    t_s: np.ndarray,
+    current_a: np.ndarray,
+    motor_position_rad: np.ndarray,
+) -> pa.Table:
+    """Assemble a :data:`~softcontact.schema.CANONICAL` table from numpy columns.
+
+    Parameters
+    ----------
+    log_id : str
+        The log's id (file name without extension).
+    finger_names : list of str
+        The distinct finger ids.
+    finger_index : numpy.ndarray of int, shape (n,), or None
+        Index into ``finger_names`` per row; None when there is one finger.
+    t_s, current_a, motor_position_rad : numpy.ndarray of float64, shape (n,)
+        Time (s, the log's clock), motor current (A), motor shaft angle (rad).
+    """
+    n = len(t_s)
+    if finger_index is None:
+        finger = repeat_string(finger_names[0] if finger_names else "", n)
+    else:
+        finger = pa.array(finger_names, type=pa.string()).take(
+            pa.array(np.asarray(finger_index, dtype=np.int32))
+        )
+    cols = [
+        repeat_string(log_id, n),
+        finger,
+        pa.array(np.asarray(t_s, dtype=np.float64)),
+        pa.array(np.asarray(current_a, dtype=np.float64)),
+        pa.array(np.asarray(motor_position_rad, dtype=np.float64)),
+    ]
+    return pa.Table.from_arrays(cols, schema=CANONICAL)
+
+
+def backend_for(path: Path) -> Backend:
+    """Choose the backend that reads ``path``: by its first bytes and, for an MCAP file, by
+    its channels' schemas (JointState before MotorSample JSON). Raises ReaderError when the
+    file cannot be opened or no backend reads it."""
+    from softcontact.errors import ReaderError
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(65536)
+    except OSError as exc:
+        raise ReaderError(f"{path}: cannot open ({exc.strerror})") from None
+    for backend in all_backends():
+        if backend.sniff(path, head):
+            return backend
+    if head.startswith(MCAP_MAGIC):
+        from softcontact.ingest.backends._mcap import describe_channels
+
+        raise ReaderError(f"{path}: no usable channel ({describe_channels(path)})")
+    raise ReaderError(f"{path}: not a CSV or MCAP motor log")  # pragma: no cover
+
+
+def all_backends() -> tuple[Backend, ...]:
+    """Every backend, in sniffing order (imported on first use)."""
+    from softcontact.ingest.backends import csv_, mcap_json, mcap_ros2
+
+    return (mcap_ros2.BACKEND, mcap_json.BACKEND, csv_.BACKEND)

@@ -1,0 +1,345 @@
+"""CSV motor logs (formats.md: CSV) → the canonical table, through pyarrow's CSV reader.
+
+The contract: an optional block of ``#`` comment lines, a comma-separated header row, then one
+row per sample with ``time_s`` (s), ``current_a`` (A) and ``position_rad`` (motor shaft angle,
+rad) and optionally ``finger``. The pipeline's ``[ingest.csv]`` renames the columns and gives
+their units: current in ``A`` or ``mA``; position in ``rad``, ``deg`` or encoder ``counts``
+(``actuator.counts_per_rev`` per motor revolution), on the ``motor`` or the ``output`` side of
+the gearhead (output angle × ``actuator.gear_ratio`` = motor angle). Header names are matched
+after trimming surrounding blanks; extra columns are ignored; without a finger column the
+whole file is the pipeline's default finger (``finger.name``).
+
+What is wrong with a file is said in one line naming its line number (1-based physical line of
+the file, comments and header counted):
+
+* fatal (:class:`~softcontact.errors.ReaderError`): empty file, no header, header only,
+  missing column, a cell that is not a number;
+* skipped, status ``partial``: a row with the wrong number of fields (typically the last line
+  of a log cut off mid-write), a row whose finger cell is empty.
+
+Empty, ``nan`` and ``inf`` cells are passed on as NaN/inf: :mod:`softcontact.ingest.validate`
+drops those rows for every format alike.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+
+from softcontact.errors import ReaderError
+from softcontact.ingest.backends import (
+    MCAP_MAGIC,
+    Backend,
+    Problems,
+    ReadResult,
+    canonical_table,
+)
+
+if TYPE_CHECKING:
+    from softcontact.config import PipelineConfig
+
+__all__ = ["BACKEND", "read_csv_log"]
+
+_BOM = b"\xef\xbb\xbf"
+#: Cells pyarrow reads as null in a float column (its defaults), as the fallback parser does.
+_NULLS = {
+    "",
+    "#n/a",
+    "#n/a n/a",
+    "#na",
+    "-1.#ind",
+    "-1.#qnan",
+    "-nan",
+    "1.#ind",
+    "1.#qnan",
+    "n/a",
+    "na",
+    "nan",
+    "null",
+    "<na>",
+}
+
+
+def _short(text: str, limit: int = 40) -> str:
+    """A cell or row for a one-line message: repr'd, cut to ``limit`` characters."""
+    r = repr(text)
+    return r if len(r) <= limit else r[: limit - 4] + "...'"
+
+
+def _locate_header(head: bytes, size: int, path: Path) -> tuple[int, int]:
+    """Byte offset of the header line, and how many lines (comments, blanks) precede it.
+
+    ``head`` is the file's first bytes (``size`` in all); a comment block longer than that
+    is rare and read whole."""
+    pos = 3 if head.startswith(_BOM) else 0
+    skipped = 0
+    while pos < len(head):
+        nl = head.find(b"\n", pos)
+        if nl < 0 and len(head) < size:  # pragma: no cover - comment block > 1 MiB
+            return _locate_header(path.read_bytes(), size, path)
+        line = head[pos : nl if nl >= 0 else len(head)]
+        if not (line.startswith(b"#") or not line.strip()):
+            return pos, skipped
+        skipped += 1
+        if nl < 0:
+            break
+        pos = nl + 1
+    if len(head) < size:  # pragma: no cover - comment block > 1 MiB
+        return _locate_header(path.read_bytes(), size, path)
+    return size, skipped
+
+
+def _header_names(path: Path, offset: int) -> list[str]:
+    with open(path, "rb") as f:
+        f.seek(offset)
+        raw = f.read(1 << 20)
+    end = raw.find(b"\n")
+    raw = raw[:end] if end >= 0 else raw
+    try:
+        text = raw.decode("utf-8").rstrip("\r")
+    except UnicodeDecodeError:
+        raise ReaderError(f"{path}: header line is not UTF-8 text") from None
+    try:
+        names = next(csv.reader([text]))
+    except (csv.Error, StopIteration):
+        raise ReaderError(f"{path}: header line is not valid CSV") from None
+    return [name.strip() for name in names]
+
+
+def read_csv_log(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
+    """Read one CSV motor log into the canonical table.
+
+    Parameters
+    ----------
+    path : Path
+        The CSV file (read-only; memory-mapped).
+    cfg : PipelineConfig
+        Column names and units from ``cfg.ingest.csv``, the default finger, the gear ratio and
+        encoder counts from ``cfg.actuator``.
+    log_id : str
+        The log's id for the ``log_id`` column.
+
+    Returns
+    -------
+    ReadResult
+        ``unit = "line"``: ``source_index`` is each row's physical line in the file.
+
+    Raises
+    ------
+    ReaderError
+        The file cannot be used (see the module docstring).
+    """
+    try:
+        return _read(path, cfg, log_id)
+    except ReaderError:
+        raise
+    except (pa.ArrowException, ValueError, UnicodeError, csv.Error) as exc:
+        msg = " ".join(str(exc).split())[:160]
+        raise ReaderError(f"{path}: not a readable CSV file ({msg})") from None
+    except OSError as exc:
+        raise ReaderError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
+    c = cfg.ingest.csv
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        head = f.read(1 << 20)
+    if size == 0:
+        raise ReaderError(f"{path}: empty file")
+    offset, n_pre = _locate_header(head, size, path)
+    if offset >= size:
+        raise ReaderError(f"{path}: no header line (only comments or blank lines)")
+    header_line = n_pre + 1
+    names = _header_names(path, offset)
+    wanted = {
+        "time": c.time_column,
+        "current": c.current_column,
+        "position": c.position_column,
+    }
+    idx: dict[str, int] = {}
+    for role, col in wanted.items():
+        hits = [i for i, nm in enumerate(names) if nm == col]
+        if not hits:
+            key = f"ingest.csv.{role}_column"
+            raise ReaderError(
+                f"{path}: line {header_line}: missing column {col!r} (columns: "
+                f"{', '.join(repr(n) for n in names[:8])}{', ...' if len(names) > 8 else ''}; "
+                f"set {key} in the pipeline file if it is named otherwise)"
+            )
+        if len(hits) > 1:
+            raise ReaderError(f"{path}: line {header_line}: column {col!r} appears twice")
+        idx[role] = hits[0]
+    finger_hits = [i for i, nm in enumerate(names) if nm == c.finger_column]
+    if len(finger_hits) > 1:
+        raise ReaderError(f"{path}: line {header_line}: column {c.finger_column!r} appears twice")
+    if finger_hits:
+        idx["finger"] = finger_hits[0]
+    # Unique internal names (blank or duplicate extra columns must not trip pyarrow).
+    internal = [f"c{i}" for i in range(len(names))]
+    keep = {role: internal[i] for role, i in idx.items()}
+    numeric = [keep["time"], keep["current"], keep["position"]]
+    types = dict.fromkeys(numeric, pa.float64())
+    if "finger" in keep:
+        types[keep["finger"]] = pa.string()
+
+    bad_rows: list[tuple[int | None, str, int, int]] = []
+
+    def on_invalid(row: pacsv.InvalidRow) -> str:
+        bad_rows.append((row.number, row.text, row.expected_columns, row.actual_columns))
+        return "skip"
+
+    def parse(col_types: dict[str, pa.DataType], threads: bool) -> pa.Table:
+        bad_rows.clear()
+        # A file stream from the header on: memory stays at the parsed table (a memory map
+        # would add the whole file to the resident set).
+        src = pa.OSFile(str(path))
+        src.seek(offset)
+        return pacsv.read_csv(
+            src,
+            read_options=pacsv.ReadOptions(
+                column_names=internal, skip_rows=1, use_threads=threads, block_size=1 << 20
+            ),
+            parse_options=pacsv.ParseOptions(invalid_row_handler=on_invalid),
+            convert_options=pacsv.ConvertOptions(
+                column_types=col_types, include_columns=list(types), strings_can_be_null=True
+            ),
+        )
+
+    used = types
+    try:
+        table = parse(types, threads=True)
+    except pa.ArrowInvalid as exc:
+        if "conversion error" not in str(exc):
+            raise
+        used = {k: pa.string() for k in types}  # find the bad cell, or parse blanks around
+        table = parse(used, threads=True)
+    if bad_rows and any(b[0] is None for b in bad_rows):
+        table = parse(used, threads=False)  # single-threaded: pyarrow numbers the lines
+    problems = Problems(unit="line")
+    skipped_lines: list[int] = []
+    for number, text, expected, actual in bad_rows:
+        line = (number or 0) + n_pre
+        skipped_lines.append(line)
+        problems.add(
+            f"expected {expected} fields, got {actual} ({_short(text)}); row skipped",
+            f"line {line}",
+        )
+    n = table.num_rows
+    if n == 0:
+        if bad_rows:
+            raise ReaderError(f"{path}: {problems.lines()[0]}; no valid data rows")
+        raise ReaderError(f"{path}: no data rows (header only)")
+    cache: list[np.ndarray] = []
+
+    def lines() -> np.ndarray:
+        if not cache:
+            with pa.memory_map(str(path), "r") as mm:
+                buf = mm.read_buffer()
+                cache.append(_line_numbers(buf, offset, header_line, n, skipped_lines))
+        return cache[0]
+
+    if used is not types:
+        table = _to_float(
+            table, numeric, path, lines(), {v: names[idx[k]] for k, v in keep.items()}
+        )
+
+    t = table.column(keep["time"]).to_numpy()
+    cur = table.column(keep["current"]).to_numpy()
+    pos = table.column(keep["position"]).to_numpy()
+    cur = cur * 1e-3 if c.current_unit == "mA" else cur
+    if c.position_unit == "deg":
+        pos = np.deg2rad(pos)
+    elif c.position_unit == "counts":
+        pos = pos * (2.0 * math.pi / cfg.actuator.counts_per_rev)
+    if c.position_side == "output":
+        pos = pos * cfg.actuator.gear_ratio
+
+    if "finger" not in keep:
+        out = canonical_table(log_id, [cfg.finger.name], None, t, cur, pos)
+        return ReadResult(out, lines, "line", "csv", problems.lines())
+    fcol = pc.utf8_trim_whitespace(table.column(keep["finger"]))
+    empty = pc.fill_null(pc.equal(fcol, ""), True).to_numpy(zero_copy_only=False)
+    if empty.any():
+        first = int(lines()[np.argmax(empty)])
+        problems.add("empty finger cell; row dropped", f"line {first}", int(empty.sum()))
+        keep_mask = ~empty
+        if not keep_mask.any():
+            raise ReaderError(f"{path}: line {first}: every finger cell is empty")
+        kept = lines()[keep_mask]
+        t, cur, pos = t[keep_mask], cur[keep_mask], pos[keep_mask]
+        fcol = fcol.filter(pa.array(keep_mask))
+        cache[0] = kept
+    enc = pc.dictionary_encode(fcol).combine_chunks()
+    fingers = enc.dictionary.to_pylist()
+    codes = enc.indices.to_numpy()
+    out = canonical_table(log_id, fingers, None if len(fingers) == 1 else codes, t, cur, pos)
+    return ReadResult(out, lines, "line", "csv", problems.lines())
+
+
+def _to_float(
+    table: pa.Table, numeric: list[str], path: Path, lines: np.ndarray, names: dict[str, str]
+) -> pa.Table:
+    """Numeric columns read as text (pyarrow could not convert a cell): convert them the
+    lenient way (blanks around numbers), or name the first cell that is not a number."""
+    for col in numeric:
+        s = table.column(col).to_pandas()
+        stripped = s.str.strip()
+        num = pd.to_numeric(stripped, errors="coerce")
+        bad = (num.isna() & s.notna() & ~stripped.str.lower().isin(_NULLS)).to_numpy(bool)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ReaderError(
+                f"{path}: line {int(lines[i])}: column {names[col]!r}: "
+                f"{_short(str(s.iloc[i]))} is not a number"
+            )
+        pos = table.schema.get_field_index(col)
+        table = table.set_column(pos, col, pa.array(num.to_numpy(np.float64)))
+    return table
+
+
+def _line_numbers(
+    buf: pa.Buffer, offset: int, header_line: int, n: int, skipped: list[int]
+) -> np.ndarray:
+    """Physical line (1-based) of each of the ``n`` parsed rows."""
+    simple = np.arange(header_line + 1, header_line + 1 + n, dtype=np.int64)
+    arr = np.frombuffer(buf, dtype=np.uint8, offset=offset)
+    n_newlines = int(np.count_nonzero(arr == 10))
+    total_lines = n_newlines + (0 if arr[-1] == 10 else 1)
+    if not skipped and total_lines == n + 1:
+        return simple
+    # Blank or skipped lines: number the non-blank, non-skipped lines in order.
+    nl = np.flatnonzero(arr == 10)
+    starts = np.concatenate([[0], nl + 1])
+    ends = np.concatenate([nl, [len(arr)]])
+    length = ends - starts
+    cr = (length > 0) & (arr[np.maximum(ends - 1, 0)] == 13)
+    nonblank = (length - cr) > 0
+    line_no = np.arange(header_line, header_line + len(starts), dtype=np.int64)
+    rows = line_no[nonblank][1:]  # drop the header
+    if skipped:
+        rows = rows[~np.isin(rows, np.asarray(skipped, dtype=np.int64))]
+    if len(rows) != n:  # quoted newlines or the like: fall back to the simple count
+        return simple
+    return rows
+
+
+def _sniff(path: Path, head: bytes) -> bool:
+    """Any file not starting with the MCAP magic is tried as CSV."""
+    return not head.startswith(MCAP_MAGIC)
+
+
+def _read_backend(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
+    return read_csv_log(path, cfg, log_id)
+
+
+BACKEND = Backend(name="csv", sniff=_sniff, read=_read_backend)

@@ -1,0 +1,386 @@
+"""``softcontact ingest``: motor logs in, OUT/samples/ and OUT/logs.parquet out.
+
+Inputs are files and folders; folders are searched recursively for ``*.csv`` and ``*.mcap``
+(case-insensitive; hidden files and folders skipped; sorted). A file given by name is read
+whatever its extension (MCAP by its magic, anything else as CSV). ``log_id`` is the file
+name without its extension; a second file with the same ``log_id`` fails, naming the first.
+
+Outputs (schemas in :mod:`softcontact.schema`):
+
+* ``OUT/samples/log_id=<id>/part-0.parquet`` — SAMPLES, every finger of the log (hive
+  partitioning; characters other than letters, digits and ``-_.+@,`` in the id are
+  %-encoded, as pyarrow's hive partitioning decodes them);
+* ``OUT/logs.parquet`` — LOGS, one row per log and finger (a log that failed as a whole has
+  one row with a null finger).
+
+The whole OUT folder is built in a staging folder beside it and renamed into place at the
+end (:func:`softcontact.io.atomic.staged_dir`): an interrupted run leaves OUT as it was (and a
+hidden ``.staging-*`` folder the next run removes). OUT must be new, empty, or an earlier
+ingest output. Inputs are only read.
+
+Reruns: a log whose bytes (sha256) and pipeline (``cfg.digest``) are unchanged since the
+output in OUT is not read again (its partition is hard-linked into the new output) unless
+``force``. OUT always describes exactly the logs of the latest run: logs no longer given are
+dropped, so that ``estimate`` never mixes in logs the user did not ask for.
+
+Exit codes (:func:`softcontact.results.exit_code_for`): 0 every log read, 3 some failed or
+partial (the rest are written), 1 none readable, 2 usage errors (raised as UsageError).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+from urllib.parse import quote
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from softcontact.errors import OutputError, UsageError
+from softcontact.io.atomic import staged_dir
+from softcontact.results import CommandResult, exit_code_for
+from softcontact.schema import LOGS
+
+if TYPE_CHECKING:
+    from softcontact.config import PipelineConfig
+    from softcontact.ingest import LogRead
+    from softcontact.progress import Progress
+
+__all__ = ["discover_logs", "partition_dir", "run_ingest", "sha256_file"]
+
+_SUFFIXES = (".csv", ".mcap")
+
+
+def discover_logs(paths: list[Path]) -> list[Path]:
+    """The log files named by ``paths`` (files as given, folders searched recursively).
+
+    Raises
+    ------
+    UsageError
+        A path does not exist, or no log file was found.
+    """
+    found: list[Path] = []
+    seen: set[Path] = set()
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            raise UsageError(f"{p}: no such file or folder")
+        if p.is_dir():
+            batch = []
+            for root, dirs, files in os.walk(p):
+                dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+                for name in files:
+                    if not name.startswith(".") and name.lower().endswith(_SUFFIXES):
+                        batch.append(Path(root) / name)
+            items = sorted(batch)
+        else:
+            items = [p]
+        for item in items:
+            key = item.resolve()
+            if key not in seen:
+                seen.add(key)
+                found.append(item)
+    if not found:
+        shown = ", ".join(str(p) for p in paths[:3])
+        raise UsageError(f"no *.csv or *.mcap log files found in {shown}")
+    return found
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def partition_dir(log_id: str) -> str:
+    """``log_id=<id>``, %-encoding what hive partitioning would decode."""
+    return "log_id=" + quote(log_id, safe="-_.+@,")
+
+
+def _check_out(out: Path, inputs: list[Path]) -> None:
+    out_r = out.resolve()
+    for p in inputs:
+        pr = Path(p).resolve()
+        if pr == out_r or out_r in pr.parents:
+            raise UsageError(f"{out}: the output folder would replace input {p}")
+    if out.exists():
+        if not out.is_dir():
+            raise OutputError(f"{out}: exists and is not a folder")
+        entries = [e for e in out.iterdir() if not e.name.startswith(".")]
+        if entries and not (out / "logs.parquet").exists():
+            raise OutputError(
+                f"{out}: exists, is not empty and is not an ingest output (no logs.parquet); "
+                "choose another --out"
+            )
+
+
+def _previous(out: Path, warn: Callable[[str], None]) -> dict[str, list[dict[str, Any]]]:
+    f = out / "logs.parquet"
+    if not f.exists():
+        return {}
+    try:
+        rows = pq.read_table(f).to_pylist()
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        warn(f"{f}: unreadable ({' '.join(str(exc).split())[:80]}); every log is read again")
+        return {}
+    prev: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        prev.setdefault(str(r.get("log_id")), []).append(r)
+    return prev
+
+
+def _clean_stale(out: Path) -> None:
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        return
+    for p in parent.glob(f".staging-{out.name}.*"):
+        shutil.rmtree(p, ignore_errors=True)
+    if out.is_dir():
+        for p in out.glob(".staging-*"):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def _rows_for(lr: LogRead, source: str, sha: str, digest: str) -> list[dict[str, Any]]:
+    return [
+        {
+            "log_id": lr.log_id,
+            "finger": f.finger,
+            "source_path": source,
+            "format": lr.format,
+            "sha256": sha,
+            "pipeline_digest": digest,
+            "n_samples": int(f.n_samples),
+            "rate_hz": f.rate_hz,
+            "t_start_s": f.t_start_s,
+            "t_end_s": f.t_end_s,
+            "status": f.status,
+            "message": f.message,
+        }
+        for f in lr.fingers
+    ]
+
+
+def _log_status(rows: list[dict[str, Any]]) -> str:
+    states = {r["status"] for r in rows}
+    if states == {"ok"}:
+        return "ok"
+    if states == {"failed"}:
+        return "failed"
+    return "partial"
+
+
+def _stderr(line: str) -> None:
+    sys.stderr.write(f"softcontact: {line}\n")
+    sys.stderr.flush()
+
+
+def run_ingest(
+    paths: list[Path],
+    cfg: PipelineConfig,
+    out: Path,
+    *,
+    force: bool,
+    progress: Progress,
+    warn: Callable[[str], None] | None = None,
+) -> CommandResult:
+    """Ingest motor logs into ``out`` (see the module docstring).
+
+    Parameters
+    ----------
+    paths : list of Path
+        Log files and folders.
+    cfg : PipelineConfig
+        The pipeline; ``cfg.digest`` keys reruns.
+    out : Path
+        Output folder (created, or replaced whole if it is an earlier ingest output).
+    force : bool
+        Read every log even when its bytes and the pipeline are unchanged.
+    progress : Progress
+        Receives one step per log.
+    warn : callable, optional
+        Where the one-line message of each bad log goes (default: stderr).
+
+    Returns
+    -------
+    CommandResult
+        ``summary``: ``out``, ``counts`` and per-log ``logs`` entries (log_id, path, format,
+        status, skipped, samples, fingers with status/samples/message); ``text``: a table.
+
+    Raises
+    ------
+    UsageError
+        No paths, a missing path, no log found, or OUT overlapping an input.
+    OutputError
+        OUT exists but is not an ingest output, or cannot be written.
+    """
+    warn = warn or _stderr
+    if not paths:
+        raise UsageError("no log files or folders given")
+    out = Path(out)
+    logs = discover_logs(list(paths))
+    _check_out(out, list(paths))
+    _clean_stale(out)
+    previous = {} if force else _previous(out, warn)
+    digest = cfg.digest or hashlib.sha256(repr(cfg).encode()).hexdigest()
+    rows: list[dict[str, Any]] = []
+    entries: list[dict[str, Any]] = []
+    first_path: dict[str, Path] = {}
+    with staged_dir(out) as stage:
+        samples_dir = stage / "samples"
+        samples_dir.mkdir()
+        for path in progress.track(logs, total=len(logs), description="ingest"):
+            log_id = path.stem
+            source = str(path)
+            skipped = False
+            if log_id in first_path:
+                msg = f"{path}: duplicate log_id {log_id!r} (already used by {first_path[log_id]})"
+                log_rows = [_bare_row(log_id, source, "", digest, msg)]
+            else:
+                first_path[log_id] = path
+                log_rows, skipped = _ingest_one(
+                    path, log_id, cfg, digest, previous.get(log_id), out, samples_dir
+                )
+            fmt = log_rows[0]["format"]
+            status = _log_status(log_rows)
+            for r in log_rows:
+                if r["status"] != "ok" and r["message"]:
+                    warn(r["message"])
+            rows.extend(log_rows)
+            entries.append(
+                {
+                    "log_id": log_id,
+                    "path": source,
+                    "format": fmt,
+                    "status": status,
+                    "skipped": skipped,
+                    "samples": sum(int(r["n_samples"] or 0) for r in log_rows),
+                    "fingers": [
+                        {
+                            "finger": r["finger"],
+                            "status": r["status"],
+                            "samples": int(r["n_samples"] or 0),
+                            "rate_hz": r["rate_hz"],
+                            "message": r["message"],
+                        }
+                        for r in log_rows
+                    ],
+                }
+            )
+        pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), stage / "logs.parquet")
+    counts = {s: sum(e["status"] == s for e in entries) for s in ("ok", "partial", "failed")}
+    counts["skipped"] = sum(e["skipped"] for e in entries)
+    n_ok = counts["ok"] + counts["partial"]
+    n_bad = counts["partial"] + counts["failed"]
+    code = exit_code_for(n_ok, n_bad)
+    summary = {
+        "command": "ingest",
+        "out": str(out),
+        "exit_code": code,
+        "counts": counts,
+        "samples": sum(e["samples"] for e in entries),
+        "logs": entries,
+    }
+    return CommandResult(code, summary, _text(entries, counts, out))
+
+
+def _ingest_one(
+    path: Path,
+    log_id: str,
+    cfg: PipelineConfig,
+    digest: str,
+    old: list[dict[str, Any]] | None,
+    out: Path,
+    samples_dir: Path,
+) -> tuple[list[dict[str, Any]], bool]:
+    """One log: reuse its earlier output when bytes and pipeline are unchanged, else read it
+    and write its partition into the staging folder. Returns its LOGS rows and whether it
+    was reused."""
+    from softcontact.ingest import read_log
+
+    source = str(path)
+    part = Path(partition_dir(log_id)) / "part-0.parquet"
+    try:
+        if old is None:
+            # Nothing to reuse: hash the bytes while they are being read (hashlib and the
+            # CSV/zstd readers release the GIL).
+            with ThreadPoolExecutor(1) as pool:
+                fut = pool.submit(sha256_file, path)
+                lr = read_log(path, cfg, log_id=log_id)
+                sha = fut.result()
+        else:
+            sha = sha256_file(path)
+            lr = None
+    except OSError as exc:
+        msg = f"{path}: cannot read ({exc.strerror})"
+        return [_bare_row(log_id, source, "", digest, msg)], False
+    if lr is None:
+        assert old is not None
+        failed_before = _log_status(old) == "failed"
+        if all(r["sha256"] == sha and r["pipeline_digest"] == digest for r in old) and (
+            failed_before or (out / "samples" / part).is_file()
+        ):
+            if not failed_before:
+                _link_or_copy(out / "samples" / part, samples_dir / part)
+            return [{**r, "source_path": source} for r in old], True
+        lr = read_log(path, cfg, log_id=log_id)
+    tables = [f.samples for f in lr.fingers if f.samples is not None]
+    if tables:
+        dest = samples_dir / part
+        dest.parent.mkdir(parents=True)
+        whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
+        # Dictionary encoding only pays for the finger ids.
+        pq.write_table(whole, dest, use_dictionary=["finger"])
+        del whole
+    del tables
+    return _rows_for(lr, source, sha, digest), False
+
+
+def _bare_row(log_id: str, source: str, sha: str, digest: str, msg: str) -> dict[str, Any]:
+    return {
+        "log_id": log_id,
+        "finger": None,
+        "source_path": source,
+        "format": None,
+        "sha256": sha,
+        "pipeline_digest": digest,
+        "n_samples": 0,
+        "rate_hz": None,
+        "t_start_s": None,
+        "t_end_s": None,
+        "status": "failed",
+        "message": msg,
+    }
+
+
+def _text(entries: list[dict[str, Any]], counts: dict[str, int], out: Path) -> str:
+    lines = [f"{'log_id':<24} {'format':<10} {'fingers':>7} {'samples':>10}  status"]
+    for e in entries[:200]:
+        status = e["status"] + (" (unchanged)" if e["skipped"] else "")
+        lines.append(
+            f"{e['log_id'][:24]:<24} {(e['format'] or '-'):<10} {len(e['fingers']):>7} "
+            f"{e['samples']:>10}  {status}"
+        )
+    if len(entries) > 200:
+        lines.append(f"... and {len(entries) - 200} more logs")
+    lines.append(
+        f"{len(entries)} logs: {counts['ok']} ok, {counts['partial']} partial, "
+        f"{counts['failed']} failed ({counts['skipped']} unchanged) -> {out}"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,114 @@
+"""Checks every log passes after reading, whatever its format: one finger's samples at a time.
+
+* NaN/inf (or empty) time, current or position: the row is dropped and reported (partial).
+* Fewer than ``ingest.min_samples`` samples left: the finger fails.
+* Time not strictly increasing — a duplicate or a step backwards: the finger fails (the order
+  of the samples cannot be trusted; nothing is re-sorted behind the user's back).
+* A gap between consecutive samples over ``ingest.max_gap_s``: the finger fails.
+
+Failures raise :class:`~softcontact.errors.ReaderError` with a one-line message naming the
+row or message (``source_index`` of the backend) and the fault.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from softcontact.errors import ReaderError
+
+__all__ = ["CleanSamples", "validate_finger"]
+
+
+@dataclass(frozen=True)
+class CleanSamples:
+    """One finger's samples that passed :func:`validate_finger`."""
+
+    t_s: np.ndarray
+    current_a: np.ndarray
+    motor_position_rad: np.ndarray
+    #: Rows dropped for non-finite values, as ``"<where>: <what>"`` phrases.
+    problems: tuple[str, ...]
+
+
+def validate_finger(
+    t_s: np.ndarray,
+    current_a: np.ndarray,
+    motor_position_rad: np.ndarray,
+    source_index: np.ndarray | Callable[[], np.ndarray],
+    *,
+    unit: str,
+    min_samples: int,
+    max_gap_s: float,
+) -> CleanSamples:
+    """Check and clean one finger's samples.
+
+    Parameters
+    ----------
+    t_s, current_a, motor_position_rad : numpy.ndarray of float64, shape (n,)
+        As read (s, A, rad).
+    source_index : numpy.ndarray of int64, shape (n,), or a callable returning one
+        Line or message number of each sample, for messages (a callable is only evaluated
+        when a message needs it).
+    unit : str
+        ``"line"`` or ``"message"``.
+    min_samples : int
+        Fewest samples accepted.
+    max_gap_s : float
+        Largest interval between samples accepted (s).
+
+    Returns
+    -------
+    CleanSamples
+
+    Raises
+    ------
+    ReaderError
+        Too few samples, time not strictly increasing, or a gap too large. The message has
+        no file name (the caller adds it).
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    cur = np.asarray(current_a, dtype=np.float64)
+    pos = np.asarray(motor_position_rad, dtype=np.float64)
+    cache: list[np.ndarray] = []
+
+    def where(mask_or_none: np.ndarray | None = None) -> np.ndarray:
+        if not cache:
+            cache.append(np.asarray(source_index() if callable(source_index) else source_index))
+        return cache[0] if mask_or_none is None else cache[0][mask_or_none]
+
+    problems: list[str] = []
+    finite = [np.isfinite(a) for a in (t, cur, pos)]
+    good = finite[0] & finite[1] & finite[2]
+    if not good.all():
+        for name, ok in zip(("time", "current", "position"), finite, strict=True):
+            bad = ~ok
+            if bad.any():
+                k = int(bad.sum())
+                first = int(where()[np.argmax(bad)])
+                tail = f" ({k} {unit}s)" if k > 1 else ""
+                problems.append(f"{unit} {first}: {name} is empty, NaN or inf; dropped{tail}")
+        t, cur, pos = t[good], cur[good], pos[good]
+        cache[0] = where(good)
+    n = len(t)
+    if n < min_samples:
+        extra = " after dropping non-finite values" if problems else ""
+        raise ReaderError(f"only {n} samples{extra} (ingest.min_samples = {min_samples})")
+    dt = np.diff(t)
+    bad_order = dt <= 0
+    if bad_order.any():
+        k = int(np.argmax(bad_order)) + 1
+        at = f"{unit} {int(where()[k])}"
+        if dt[k - 1] == 0:
+            raise ReaderError(f"{at}: duplicate time {t[k]:.9g} s (same as the sample before)")
+        raise ReaderError(f"{at}: time goes backwards ({t[k]:.9g} s after {t[k - 1]:.9g} s)")
+    gaps = dt > max_gap_s
+    if gaps.any():
+        k = int(np.argmax(gaps)) + 1
+        raise ReaderError(
+            f"{unit} {int(where()[k])}: gap of {dt[k - 1]:.6g} s before this sample "
+            f"(ingest.max_gap_s = {max_gap_s:g})"
+        )
+    return CleanSamples(t, cur, pos, tuple(problems))
