@@ -121,7 +121,7 @@ def run_estimate(
                     readable = []
             for rec in recs:
                 if rec not in readable or table is None:
-                    rows.append(_bad_row(rec))
+                    rows.append(_bad_row(rec, cfg.finger.name))
                     continue
                 finger = rec["finger"]
                 sub = table.filter(pa.compute.equal(table.column("finger"), finger))
@@ -158,11 +158,13 @@ def run_estimate(
     return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute)
 
 
-def _bad_row(rec: dict[str, Any]) -> dict[str, Any]:
+def _bad_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
+    """The row of a log ingest could not read (a wholly unreadable log names no finger:
+    it is reported under the pipeline's default finger)."""
     row = {k: None for k in CONTACTS.names}
     row.update(
         log_id=rec["log_id"],
-        finger=rec["finger"],
+        finger=rec["finger"] or default_finger,
         contact_detected=False,
         confidence=0.0,
         status="bad_input",

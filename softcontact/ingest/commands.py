@@ -57,8 +57,14 @@ __all__ = ["discover_logs", "partition_dir", "run_ingest", "sha256_file"]
 _SUFFIXES = (".csv", ".mcap")
 
 
+#: Ground-truth files of formats.md (and the simulator's truth), never motor logs: a folder
+#: scan passes over them, so ``softcontact run sample_logs`` reads only the logs.
+_NOT_LOGS = frozenset({"labels.csv", "truth.csv"})
+
+
 def discover_logs(paths: list[Path]) -> list[Path]:
-    """The log files named by ``paths`` (files as given, folders searched recursively).
+    """The log files named by ``paths`` (files as given, folders searched recursively;
+    a folder scan skips ``labels.csv`` and ``truth.csv``).
 
     Raises
     ------
@@ -76,7 +82,11 @@ def discover_logs(paths: list[Path]) -> list[Path]:
             for root, dirs, files in os.walk(p):
                 dirs[:] = sorted(d for d in dirs if not d.startswith("."))
                 for name in files:
-                    if not name.startswith(".") and name.lower().endswith(_SUFFIXES):
+                    if (
+                        not name.startswith(".")
+                        and name.lower().endswith(_SUFFIXES)
+                        and name.lower() not in _NOT_LOGS
+                    ):
                         batch.append(Path(root) / name)
             items = sorted(batch)
         else:
