@@ -128,12 +128,14 @@ def _i(x: float) -> int:
 
 
 def _row(label: str, r: dict[str, float]) -> str:
+    kc = " ".join(
+        f"{r[f'kc_{p}_mae']:>5.2f}/{r[f'kc_{p}_sd']:<5.2f}" for p in ("mcp", "pip", "dip")
+    )
     return (
         f"{label:<28} {int(r['n']):>4} {r['detection']:>6.1%} "
         f"{_i(r['false_alarms']):>3}/{_i(r['no_contact_n']):<3} {r['phalanx']:>6.1%} "
         f"{r['dip_ab']:>6.1%} {r['median_dt_ms']:>6.1f} "
-        f"{r['kc_mcp_mae']:>5.2f}/{r['kc_mcp_sd']:<5.2f} {r['kc_pip_mae']:>5.2f}/{r['kc_pip_sd']:<5.2f} "
-        f"{r['kc_dip_mae']:>5.2f}/{r['kc_dip_sd']:<5.2f} {r['kc_rel_mae']:>5.1%} {_i(r['ambiguous']):>4}"
+        f"{kc} {r['kc_rel_mae']:>5.1%} {_i(r['ambiguous']):>4}"
     )
 
 

@@ -236,6 +236,19 @@ def run_calibrate(
     df = tables[finger]
     model = FingerModel.from_config(cfg.finger)
     a = cfg.actuator
+    # A contact would bend the torque-angle curve away from the free model and the fit
+    # would return nonsense: refuse such a log rather than calibrate on it.
+    from softcontact.estimate.commands import estimate_table
+    from softcontact.estimate.detect import EstimatorContext
+
+    check = estimate_table(df, EstimatorContext.build(model, a, cfg.estimate))
+    if check.contact_detected:
+        raise InputError(
+            f"{log} [{finger}]: the closing touches something at t = {check.t_contact_s:.3f} s "
+            f"(T_a {check.ta_contact_nmm:.2f} N·mm); calibrate needs a closing without contact"
+        )
+    if check.status == "no_motion":
+        raise InputError(f"{log} [{finger}]: the finger does not move ({check.message})")
     try:
         fit = fit_calibration(
             df["current_a"].to_numpy(),
@@ -248,6 +261,12 @@ def run_calibrate(
         )
     except InputError as exc:
         raise InputError(f"{log} [{finger}]: {exc}") from None
+    if not 0.05 <= fit.efficiency <= 1.0 or fit.friction_current_a < 0:
+        raise InputError(
+            f"{log} [{finger}]: the fit is not physical (efficiency {fit.efficiency:.3f}, "
+            f"friction current {fit.friction_current_a * 1e3:.1f} mA); is the pipeline's "
+            "actuator (gear ratio, torque constant, spool) right for this finger?"
+        )
     write_calibrated_pipeline(cfg, fit, out)
     summary: dict[str, Any] = {
         "log": str(log),

@@ -37,8 +37,12 @@ def kc_closed_form(ta, link, frac):
     al = np.cumsum(th)
     i = link - 1
     c = frac * L[i]
-    G = np.array([c + sum(L[j] * np.cos(al[i] - al[j]) for j in range(k, i)) if k <= i else 0.0
-                  for k in range(len(J))])
+    G = np.array(
+        [
+            c + sum(L[j] * np.cos(al[i] - al[j]) for j in range(k, i)) if k <= i else 0.0
+            for k in range(len(J))
+        ]
+    )
     C = np.where((X * ta / K > TH0) | (TH0 == 0), 1.0 / K, 0.0)
     return 1.0 / (X @ (C * X) - (X @ (C * G)) ** 2 / (G @ (C * G)))
 
@@ -77,7 +81,7 @@ def make_closing(
     if link is not None:
         kc = kc_closed_form(tc, link, frac)
         thc = float(free_theta_a(tc))
-        th = np.where(T > tc, thc + (T - tc) / kc, th)
+        th = np.where(tc < T, thc + (T - tc) / kc, th)
     if drive == "ramp":
         rate = 4.0
         t = np.arange(0.0, 0.5 + end_ta / rate + 0.5, 1.0 / fs)

@@ -17,8 +17,13 @@ A = CFG.actuator
 
 def _fit(c):
     return fit_calibration(
-        c.current, c.theta, c.direction, model=MODEL, gear_ratio=A.gear_ratio,
-        torque_constant_mnm_per_a=A.torque_constant_mnm_per_a, spool_radius_mm=A.spool_radius_mm,
+        c.current,
+        c.theta,
+        c.direction,
+        model=MODEL,
+        gear_ratio=A.gear_ratio,
+        torque_constant_mnm_per_a=A.torque_constant_mnm_per_a,
+        spool_radius_mm=A.spool_radius_mm,
     )
 
 
@@ -57,7 +62,11 @@ def test_a_log_without_motion_is_refused():
     c = make_closing(None, seed=6)
     with pytest.raises(InputError, match="full closing"):
         fit_calibration(
-            c.current[:400], c.theta[:400], c.direction[:400], model=MODEL,
-            gear_ratio=A.gear_ratio, torque_constant_mnm_per_a=A.torque_constant_mnm_per_a,
+            c.current[:400],
+            c.theta[:400],
+            c.direction[:400],
+            model=MODEL,
+            gear_ratio=A.gear_ratio,
+            torque_constant_mnm_per_a=A.torque_constant_mnm_per_a,
             spool_radius_mm=A.spool_radius_mm,
         )

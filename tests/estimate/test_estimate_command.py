@@ -43,15 +43,39 @@ def _ingested(root, cases=CASES, bad=("broken",)):
             schema=SAMPLES,
         )
         write_partition(root / "samples", log_id, table)
-        rows.append(dict(log_id=log_id, finger="index", source_path=f"/x/{log_id}.csv",
-                         format="csv", sha256="0" * 64, pipeline_digest=CFG.digest,
-                         n_samples=n, rate_hz=1000.0, t_start_s=float(c.t[0]),
-                         t_end_s=float(c.t[-1]), status="ok", message=""))
+        rows.append(
+            dict(
+                log_id=log_id,
+                finger="index",
+                source_path=f"/x/{log_id}.csv",
+                format="csv",
+                sha256="0" * 64,
+                pipeline_digest=CFG.digest,
+                n_samples=n,
+                rate_hz=1000.0,
+                t_start_s=float(c.t[0]),
+                t_end_s=float(c.t[-1]),
+                status="ok",
+                message="",
+            )
+        )
     for log_id in bad:
-        rows.append(dict(log_id=log_id, finger="index", source_path=f"/x/{log_id}.mcap",
-                         format="mcap-ros2", sha256="1" * 64, pipeline_digest=CFG.digest,
-                         n_samples=0, rate_hz=None, t_start_s=None, t_end_s=None,
-                         status="failed", message="/x/broken.mcap: chunk 3: CRC mismatch"))
+        rows.append(
+            dict(
+                log_id=log_id,
+                finger="index",
+                source_path=f"/x/{log_id}.mcap",
+                format="mcap-ros2",
+                sha256="1" * 64,
+                pipeline_digest=CFG.digest,
+                n_samples=0,
+                rate_hz=None,
+                t_start_s=None,
+                t_end_s=None,
+                status="failed",
+                message="/x/broken.mcap: chunk 3: CRC mismatch",
+            )
+        )
     pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), root / "logs.parquet")
     return root
 

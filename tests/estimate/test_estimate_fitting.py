@@ -79,8 +79,14 @@ def test_kc_table_matches_closed_form():
 
 @pytest.mark.parametrize(
     ("link", "frac", "ta", "phalanx"),
-    [(1, 0.5, 16, "MCP"), (3, 0.5, 18, "MCP"), (5, 0.7, 17, "PIP"), (6, 0.5, 17, "PIP"),
-     (7, 0.4, 16, "DIP"), (7, 0.8, 20, "DIP")],
+    [
+        (1, 0.5, 16, "MCP"),
+        (3, 0.5, 18, "MCP"),
+        (5, 0.7, 17, "PIP"),
+        (6, 0.5, 17, "PIP"),
+        (7, 0.4, 16, "DIP"),
+        (7, 0.8, 20, "DIP"),
+    ],
 )
 def test_model_value_classifies_to_its_own_phalanx(link, frac, ta, phalanx):
     kc = kc_closed_form(ta, link, frac)

@@ -13,7 +13,14 @@ PHALANX = {1: "MCP", 2: "MCP", 3: "MCP", 4: "MCP", 5: "PIP", 6: "PIP", 7: "DIP"}
 @pytest.mark.parametrize("drive", ["servo", "ramp"])
 @pytest.mark.parametrize(
     ("link", "frac", "tc"),
-    [(1, 0.5, 16.0), (3, 0.6, 17.0), (5, 0.6, 16.5), (6, 0.5, 18.0), (7, 0.4, 17.0), (7, 0.8, 19.0)],
+    [
+        (1, 0.5, 16.0),
+        (3, 0.6, 17.0),
+        (5, 0.6, 16.5),
+        (6, 0.5, 18.0),
+        (7, 0.4, 17.0),
+        (7, 0.8, 19.0),
+    ],
 )
 def test_each_phalanx_is_named(ctx, drive, link, frac, tc):
     c = make_closing(link, frac, tc, drive=drive, seed=link * 7 + int(tc))
@@ -58,8 +65,14 @@ def test_no_motion(ctx):
     e = run(
         ctx,
         type(c)(
-            c.t[:n], c.current[:n] * 0 + 0.001, np.full(n, 1.0), np.zeros(n), np.zeros(n),
-            np.zeros(n, dtype=np.int8), None, None,
+            c.t[:n],
+            c.current[:n] * 0 + 0.001,
+            np.full(n, 1.0),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n, dtype=np.int8),
+            None,
+            None,
         ),
     )
     assert e.status == "no_motion"

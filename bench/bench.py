@@ -1,0 +1,56 @@
+"""`make bench`: every speed and accuracy figure of softcontact, printed in one run.
+
+1. ingest throughput and peak memory against pyarrow's and mcap's bare readers
+   (bench/bench_ingest.py, issue 4);
+2. estimator accuracy on simulated corpora, the noise and efficiency sweeps, and the
+   estimation time of one log (bench/bench_estimate.py, issue 5).
+
+    python bench/bench.py [--quick]
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+
+def _machine() -> str:
+    import numpy as np
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (
+        f"{cpu}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, {platform.system()} {platform.release()}"
+    )
+
+
+def main() -> int:
+    quick = "--quick" in sys.argv[1:]
+    import bench_estimate
+    import bench_ingest
+
+    print(f"softcontact benchmark, {time.strftime('%Y-%m-%d %H:%M')}; machine: {_machine()}\n")
+    t0 = time.perf_counter()
+    bench_ingest.main(["--n", "200000", "--big", "0"] if quick else [])
+    print()
+    rc = bench_estimate.main(["--quick"] if quick else [])
+    print(f"\nbenchmark finished in {time.perf_counter() - t0:.0f} s")
+    return rc
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
