@@ -13,10 +13,11 @@ uncertainty ρ).
   fall into the PIP ones) the call is structurally ambiguous, whatever the prior says: the
   confidence is then capped by the profile share ℓ_call / Σ_P ℓ_P (ℓ_P the best likelihood
   anywhere on phalanx P, near 1/2 inside an overlap), and ``overlap`` is set so the
-  estimate says ``ambiguous`` rather than give a confident guess. MCP and PIP ranges do not
-  overlap (a 3 % gap), but the gap is narrower than a typical K_c uncertainty: contacts next
-  to the PIP joint get a lower posterior, and below ``min_confidence`` they too are
-  ``ambiguous``. Link-level guesses within the MCP phalanx carry little information (links 1–4
+  estimate says ``ambiguous`` rather than give a confident guess. The same holds when
+  another phalanx's range lies within one standard error of the fit from the measured K_c:
+  MCP and PIP ranges are 3 % apart, less than a typical K_c uncertainty, so contacts next
+  to the PIP joint (MCP-like K_c) and MCP contacts at the top of the MCP range are
+  ``ambiguous`` too — their phalanx call is still the more probable one. Link-level guesses within the MCP phalanx carry little information (links 1–4
 differ by under 6 %), which the fraction interval shows.
 
 Pure numpy.
@@ -159,6 +160,14 @@ def classify_kc(
             lo = max(ranges[p][0], ranges[q][0])
             hi = min(ranges[p][1], ranges[q][1])
             if lo < hi and kc_nmm_per_rad + k_sd >= lo and kc_nmm_per_rad - k_sd <= hi:
+                overlap = True
+    # Near-overlap: another phalanx's range lies within one (fit) standard error of the
+    # measured K_c, as for contacts right next to the PIP joint, whose K_c is MCP-like.
+    for q in present:
+        if q != best_p:
+            lo, hi = ranges[q]
+            gap = max(lo - kc_nmm_per_rad, kc_nmm_per_rad - hi, 0.0)
+            if gap <= kc_sd_nmm_per_rad:
                 overlap = True
     if overlap:
         profile = {p: float(np.exp(loglik[phal == p].max() - loglik.max())) for p in present}

@@ -38,7 +38,12 @@ KIND = "softcontact estimate"
 
 
 def _context(cfg: PipelineConfig) -> EstimatorContext:
-    return EstimatorContext.build(FingerModel.from_config(cfg.finger), cfg.actuator, cfg.estimate)
+    return EstimatorContext.build(
+        FingerModel.from_config(cfg.finger),
+        cfg.actuator,
+        cfg.estimate,
+        rest_velocity_rad_s=cfg.ingest.rest_velocity_rad_s,
+    )
 
 
 def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEstimate:

@@ -77,14 +77,23 @@ class EstimatorContext:
     theta_break_rad: float
     ta_break_nmm: float
     kc_table: KcTable
+    #: Below this dθ_a/dt (rad/s) a sample of the closing counts as standing still.
+    moving_velocity_rad_s: float
     #: Breakpoints of the free curve θ_a(T_a) (piecewise linear), extended to 100 N·mm.
     free_ta_nmm: FloatArray
     free_theta_rad: FloatArray
 
     @classmethod
     def build(
-        cls, model: FingerModel, actuator: ActuatorConfig, settings: EstimateConfig
+        cls,
+        model: FingerModel,
+        actuator: ActuatorConfig,
+        settings: EstimateConfig,
+        *,
+        rest_velocity_rad_s: float = 0.02,
     ) -> EstimatorContext:
+        """Derive the context; ``rest_velocity_rad_s`` is ingest's dead band (a quarter of
+        it separates slow motion from standstill here)."""
         r1 = float(model.moment_arm_mm[0])
         gain = (
             actuator.gear_ratio
@@ -103,6 +112,7 @@ class EstimatorContext:
             theta_break_rad=float(actuator_angle(model, tb)),
             ta_break_nmm=tb,
             kc_table=KcTable.build(model),
+            moving_velocity_rad_s=0.25 * rest_velocity_rad_s,
             free_ta_nmm=(fta := np.unique(np.r_[0.0, breakaway_torques(model), 100.0])),
             free_theta_rad=actuator_angle(model, fta),
         )
@@ -157,7 +167,6 @@ def estimate_finger(
 ) -> FingerEstimate:
     """Estimate the contact state of one closing. Arrays are per sample, time-ordered."""
     cfg = ctx.settings
-    model = ctx.model
     t = np.asarray(t_s, dtype=float)
     cur = np.asarray(current_a, dtype=float)
     phi = np.asarray(motor_position_rad, dtype=float)
@@ -182,7 +191,12 @@ def estimate_finger(
     above = np.flatnonzero(th_f[: i_end + 1] > start_level)
     if span < cfg.min_motion_rad or above.size == 0 or th_f[i_end] < cfg.min_motion_rad:
         est.status = "no_motion"
-        est.message = f"actuator moved {span:.4f} rad (< {cfg.min_motion_rad} rad)"
+        est.message = (
+            f"actuator moved {span:.4f} rad (< {cfg.min_motion_rad} rad)"
+            if span < cfg.min_motion_rad
+            else f"the finger never closes past {cfg.min_motion_rad} rad from its start "
+            f"(it moved {span:.3f} rad, opening)"
+        )
         est.traces["segment"][:] = "rest"
         return est
     i0 = int(above[0])
@@ -191,15 +205,29 @@ def estimate_finger(
     seg[i0 : i_end + 1] = "preshaping"
     seg[i_end + 1 :] = "rest"
 
-    # --- closing signals with a constant friction sign -------------------------------
-    sl = slice(i0, i_end + 1)
+    # --- the forward motion of the closing, with a constant friction sign -------------
+    # Standstills (the friction current drops or sticks) and reversals (it flips) inside
+    # the closing would put T_a off by i_f·gain or 2·i_f·gain at a fixed θ_a; only samples
+    # where the motor turns forward at a new running maximum of θ_a take part.
+    vel = np.gradient(th_f[i0 : i_end + 1], t[i0 : i_end + 1])
+    th_seg = th_raw_all[i0 : i_end + 1]
+    forward = (vel > ctx.moving_velocity_rad_s) & (th_seg >= np.maximum.accumulate(th_seg) - 2e-4)
+    idx = i0 + np.flatnonzero(forward)
+    if idx.size < 30:
+        est.status = "too_short"
+        est.message = "too few samples of forward motion in the closing"
+        return est
     gain = ctx.gain_nmm_per_a
     # The ingested T_a is filter(current)·gain − gain·i_f·sgn; undo the per-sample sign.
-    tf = ta_f[sl] + gain * ctx.friction_current_a * (dirn[sl] - 1.0)
-    traw = gain * (cur[sl] - ctx.friction_current_a)
-    thraw = th_raw_all[sl]
-    thf = th_f[sl]
-    tt = t[sl]
+    tf = ta_f[idx] + gain * ctx.friction_current_a * (dirn[idx] - 1.0)
+    traw = gain * (cur[idx] - ctx.friction_current_a)
+    thraw = th_raw_all[idx]
+    thf = th_f[idx]
+    tt = t[idx]
+    # Time in motion: pauses collapse to one sample interval, so θ_a(t) stays one line.
+    dt = np.diff(tt)
+    step = float(np.median(dt)) if dt.size else 0.0
+    t_move = np.concatenate([[0.0], np.cumsum(np.minimum(dt, 1.5 * step))])
     env = np.maximum.accumulate(tf)
 
     # --- detection in the all-joints-turning region -------------------------------
@@ -226,48 +254,121 @@ def estimate_finger(
     with np.errstate(invalid="ignore", divide="ignore"):
         z = (s2 - cfg.min_stiffness_ratio * s1) / se
     passing = np.flatnonzero(np.isfinite(z) & (z > cfg.min_significance) & (s1 > 0))
-    found = None
-    # A long detection window lets candidates well before the kink pass too; within the
-    # run of passing candidates that follows each first one, take the strongest.
-    reach = max(W_post, cfg.detect_window_nmm)
-    tried: set[int] = set()
-    for first in passing[:200]:
-        run = passing[(passing >= first) & (env[k[passing]] <= env[k[first]] + reach)]
-        idx = int(run[np.argmax(z[run])])
-        if idx in tried:
-            continue
-        tried.add(idx)
-        kk = int(k[idx])
-        # Persistent departure: θ_a behind the preshaping line once T_a rose further.
-        tk, v, sp = env[kk], fit.value[idx], s1[idx]
-        lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
-        hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
-        if hi_p - lo_p < 5:
-            hi_p = min(m, lo_p + 5)
-        if lo_p >= m - 2:
-            continue
-        line_theta = thraw[kk] + (tf[lo_p:hi_p] - v) / sp
-        dep = line_theta - thf[lo_p:hi_p]
-        if (
-            np.median(dep) > cfg.detect_threshold_rad
-            and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
-        ):
-            found = kk
-            break
-    if found is None:
-        # No contact. A stiffening that starts too close to the end to confirm is named.
-        tail = passing[k[passing] > m - 0.1 * (m - r0)] if passing.size else passing
-        if tail.size:
-            j = int(tail[0])
+
+    def candidates():  # confirmed detections, in time order
+        # A long detection window lets candidates well before the kink pass too; within
+        # the run of passing candidates that follows each first one, take the strongest.
+        reach = max(W_post, cfg.detect_window_nmm)
+        tried: set[int] = set()
+        for first in passing[:200]:
+            run = passing[(passing >= first) & (env[k[passing]] <= env[k[first]] + reach)]
+            j = int(run[np.argmax(z[run])])
+            if j in tried:
+                continue
+            tried.add(j)
             kk = int(k[j])
-            dep_end = thraw[kk] + (tf[-1] - fit.value[j]) / s1[j] - thf[-1]
-            if dep_end > cfg.detect_threshold_rad:
-                est.status = "too_short"
-                est.message = "stiffening at the very end of the closing; too short to confirm"
-        est.traces["segment"][sl] = "preshaping"
+            # Persistent departure: θ_a behind the preshaping line once T_a rose further.
+            tk, v, sp = env[kk], fit.value[j], s1[j]
+            lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
+            hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
+            if hi_p - lo_p < 5:
+                hi_p = min(m, lo_p + 5)
+            if lo_p >= m - 2:
+                continue
+            dep = thraw[kk] + (tf[lo_p:hi_p] - v) / sp - thf[lo_p:hi_p]
+            if (
+                np.median(dep) > cfg.detect_threshold_rad
+                and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
+            ):
+                yield kk
+
+    rejected: list[str] = []
+    for found in candidates():
+        kc_idx = _refine(found, env, thraw, traw, t_move, r0, m, W_pre, W_post)
+        theta_c = float(thraw[kc_idx])
+        tk = float(env[kc_idx])
+        post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
+        reached = float(env[min(post_hi, m - 1)] - tk)
+        post = slice(kc_idx, min(post_hi + 1, m))
+        pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
+        pre = slice(pre_lo, kc_idx + 1)
+        pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
+        if post_hi >= m or reached < 0.95 * W_post:
+            est.contact_detected = True
+            seg[idx[kc_idx] :] = "contact"
+            est.t_contact_s = float(tt[kc_idx])
+            est.theta_a_contact_rad = theta_c
+            est.ta_contact_nmm = (
+                float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tk)
+            )
+            est.status = "too_short"
+            est.message = (
+                f"T_a rose only {reached:.2f} N·mm after contact (K_c window {W_post} N·mm)"
+            )
+            return est
+        post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
+        k_meas, k_sd = post_fit.slope, post_fit.slope_sd
+        if cfg.kc_fit == "tangent":
+            kink = kink_fit(thraw[pre.start : post.stop], traw[pre.start : post.stop], x0=theta_c)
+            k_meas, k_sd = kink.slope_post, kink.slope_post_sd
+        g, g_sd, note = 1.0, 0.0, ""
+        pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
+        if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
+            g = pre_fit.slope / ctx.kt_nmm_per_rad
+            g_sd = pre_fit.slope_sd / ctx.kt_nmm_per_rad
+            if not 0.5 <= g <= 2.0:
+                note = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
+                g, g_sd = 1.0, 0.0
+        kc = k_meas / g
+        kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
+        if not (math.isfinite(kc) and kc >= cfg.min_stiffness_ratio * ctx.kt_nmm_per_rad):
+            # The stiffening did not hold up over the K_c window: noise, not contact.
+            rejected.append(f"t = {tt[kc_idx]:.3f} s (K_c {kc:.2f})")
+            continue
+        est.contact_detected = True
+        seg[idx[kc_idx] :] = "contact"
+        est.t_contact_s = float(tt[kc_idx])
+        est.theta_a_contact_rad = theta_c
+        est.ta_contact_nmm = (
+            float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tk)
+        )
+        est.kc_measured_nmm_per_rad = float(kc)
+        est.kc_sd_nmm_per_rad = float(kc_sd)
+        est.message = note
+        _classify_into(est, ctx, theta_c, kc, kc_sd, float(env[min(post_hi, m - 1)] - tk) / g)
         return est
 
-    # --- refinement: change point around the first detection -------------------------
+    # No contact. A stiffening that starts too close to the end to confirm is named.
+    if rejected:
+        est.message = (
+            "stiffening at "
+            + ", ".join(rejected[:3])
+            + f" did not reach {cfg.min_stiffness_ratio}× the preshaping stiffness "
+            "over the K_c window; no contact called"
+        )
+    tail = passing[k[passing] > m - 0.1 * (m - r0)] if passing.size else passing
+    if tail.size:
+        j = int(tail[0])
+        kk = int(k[j])
+        dep_end = thraw[kk] + (tf[-1] - fit.value[j]) / s1[j] - thf[-1]
+        if dep_end > cfg.detect_threshold_rad:
+            est.status = "too_short"
+            est.message = "stiffening at the very end of the closing; too short to confirm"
+    return est
+
+
+def _refine(
+    found: int,
+    env: FloatArray,
+    thraw: FloatArray,
+    traw: FloatArray,
+    t_move: FloatArray,
+    r0: int,
+    m: int,
+    W_pre: float,
+    W_post: float,
+) -> int:
+    """Change point near a detection: a joint hinge of T_a(θ_a) and θ_a(time in motion)."""
     kc_idx = found
     for _ in range(2):
         tk = env[kc_idx]
@@ -282,62 +383,36 @@ def estimate_finger(
         hi_a = np.full(kk.shape, whi - wlo, dtype=np.int64)
         w = slice(wlo, whi)
         plane = hinge_scan(thraw[w], traw[w], kk, lo_a, hi_a)
-        timed = hinge_scan(tt[w], thraw[w], kk, lo_a, hi_a)
-        score = np.log(np.maximum(plane.rss, 1e-300)) + np.log(np.maximum(timed.rss, 1e-300))
+        timed = hinge_scan(t_move[w], thraw[w], kk, lo_a, hi_a)
+        # A contact slows the motion; a hinge where θ_a speeds up (a restart) tells nothing.
+        t_rss = timed.rss
+        finite = np.isfinite(t_rss)
+        if np.any(finite):
+            t_rss = np.where(timed.slope_post < timed.slope_pre, t_rss, np.max(t_rss[finite]))
+        score = np.log(np.maximum(plane.rss, 1e-300)) + np.log(np.maximum(t_rss, 1e-300))
         # Only stiffening hinges are contacts.
         score = np.where(plane.slope_post > plane.slope_pre, score, np.inf)
         if not np.any(np.isfinite(score)):
             break
-        kk = kk + wlo
-        new = int(kk[int(np.argmin(score))])
+        new = int(kk[int(np.argmin(score))] + wlo)
         if new == kc_idx:
             break
         kc_idx = new
+    return kc_idx
 
-    est.contact_detected = True
-    seg[i0 + kc_idx :] = "contact"
-    est.t_contact_s = float(tt[kc_idx])
-    theta_c = float(thraw[kc_idx])
-    est.theta_a_contact_rad = theta_c
-    tk = float(env[kc_idx])
 
-    # --- K_c over the window after contact ----------------------------------------
-    post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
-    reached = float(env[min(post_hi, m - 1)] - tk)
-    post = slice(kc_idx, min(post_hi + 1, m))
-    pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
-    pre = slice(pre_lo, kc_idx + 1)
-    pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
-    est.ta_contact_nmm = (
-        float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tf[kc_idx])
-    )
-    if post_hi >= m or reached < 0.95 * W_post:
-        est.status = "too_short"
-        est.message = f"T_a rose only {reached:.2f} N·mm after contact (K_c window {W_post} N·mm)"
-        return est
-    post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
-    k_meas, k_sd = post_fit.slope, post_fit.slope_sd
-    if cfg.kc_fit == "tangent":
-        kink = kink_fit(thraw[pre.start : post.stop], traw[pre.start : post.stop], x0=theta_c)
-        k_meas, k_sd = kink.slope_post, kink.slope_post_sd
-    g, g_sd = 1.0, 0.0
-    pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
-    if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
-        g = pre_fit.slope / ctx.kt_nmm_per_rad
-        g_sd = pre_fit.slope_sd / ctx.kt_nmm_per_rad
-        if not 0.5 <= g <= 2.0:
-            est.message = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
-            g, g_sd = 1.0, 0.0
-    kc = k_meas / g
-    kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
-    est.kc_measured_nmm_per_rad = float(kc)
-    est.kc_sd_nmm_per_rad = float(kc_sd)
-    if not (math.isfinite(kc) and kc > 0):
-        est.status = "bad_input"
-        est.message = "K_c fit failed (no θ_a motion after contact)"
-        return est
-
-    # --- classification at the contact configuration -------------------------------
+def _classify_into(
+    est: FingerEstimate,
+    ctx: EstimatorContext,
+    theta_c: float,
+    kc: float,
+    kc_sd: float,
+    d_ta_nmm: float,
+) -> None:
+    """Phalanx, link, position and contact force of a measured K_c (fills ``est``)."""
+    cfg = ctx.settings
+    model = ctx.model
+    # The contact configuration is the preshaping one at the measured θ_a.
     ta_lookup = float(torque_from_actuator_angle(model, theta_c))
     cls = classify_kc(
         model,
@@ -371,17 +446,13 @@ def estimate_finger(
         est.message = "K_c fits several phalanges: " + ", ".join(
             f"{p} {v:.2f}" for p, v in cls.probabilities.items() if v > 0.01
         )
-
-    # --- contact force (Eq. 12) at the end of the K_c window -----------------------
-    # f = J⁻ᵀτ with the torque imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised
-    # equilibrium after first contact (f = 0 at the contact instant).
-    d_ta = float(env[min(post_hi, m - 1)] - tk) / g
+    # Contact force (Eq. 12) at the end of the K_c window: f = J⁻ᵀτ with the torque
+    # imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised equilibrium after first contact.
     c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
     _, df_dta, _ = contact_rates(
         model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
     )
-    est.contact_force_n = float(df_dta * d_ta)
-    return est
+    est.contact_force_n = float(df_dta * d_ta_nmm)
 
 
 def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) -> dict[str, Any]:

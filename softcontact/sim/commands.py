@@ -228,8 +228,15 @@ def simulate_hand(
                 ta_contact_nmm=c.ta_contact_nmm,
                 radius_mm=c.radius_mm,
             )
+        # Far past first contact the finger may slip off or be ejected (no quasi-static
+        # equilibrium): the closing then ends there, as if the drive stalled.
         curve, path = closing_curve(
-            model, obj, link=c.link, ta_contact_nmm=c.ta_contact_nmm, ta_end_nmm=ta_end
+            model,
+            obj,
+            link=c.link,
+            ta_contact_nmm=c.ta_contact_nmm,
+            ta_end_nmm=ta_end,
+            stop_on_loss_after_nmm=2.0 * cfg.estimate.kc_window_nmm,
         )
         if c.drive == "ramp":
             motion = sim.final_ta_nmm / sim.ramp_rate_nmm_per_s
@@ -258,7 +265,7 @@ def simulate_hand(
                 curve,
                 t_rel,
                 rate_nmm_per_s=sim.ramp_rate_nmm_per_s,
-                final_ta_nmm=sim.final_ta_nmm,
+                final_ta_nmm=min(sim.final_ta_nmm, float(curve.ta_nmm[-1])),
                 rest_s=sim.rest_s,
                 lag_s=lag,
                 sign_velocity_rad_s=sign_v,
@@ -268,7 +275,7 @@ def simulate_hand(
                 curve,
                 t_rel,
                 speed_rad_s=sim.servo_speed_rad_s,
-                ta_limit_nmm=sensor.ta_limit_nmm,
+                ta_limit_nmm=min(sensor.ta_limit_nmm, float(curve.ta_nmm[-1])),
                 theta_target_rad=theta_target,
                 rest_s=sim.rest_s,
                 lag_s=lag,

@@ -367,11 +367,15 @@ def trace_contact(
     ta_start_nmm: float,
     ta_end_nmm: float,
     step_nmm: float = 0.05,
+    stop_on_loss_after_nmm: float | None = None,
 ) -> ContactPath:
     """Continuation of the contact equilibrium from first contact at T_c to ``ta_end_nmm``.
 
     The start is the preshaping configuration at ``ta_start_nmm`` touching ``link`` (1-based)
-    with zero force (as :func:`place_object` built it).
+    with zero force (as :func:`place_object` built it). With ``stop_on_loss_after_nmm`` set,
+    a loss of quasi-static equilibrium (the finger would snap or be ejected, paper Fig. 14)
+    that happens more than that torque after first contact ends the path there instead of
+    raising: the drive then cannot push past it.
 
     Raises
     ------
@@ -411,6 +415,13 @@ def trace_contact(
             h /= 2
             if h < _EVENT_DT / 4:
                 snapped = _snap(sv, st, t1)
+                if (
+                    snapped is None
+                    and stop_on_loss_after_nmm is not None
+                    and st.ta >= ta_start_nmm + stop_on_loss_after_nmm
+                    and len(nodes) > 1
+                ):
+                    break
                 if snapped is None:
                     raise ModelError(
                         f"contact on link {link}: the equilibrium was lost at T_a {st.ta:.4f} N·mm"
@@ -578,17 +589,25 @@ def closing_curve(
     ta_contact_nmm: float | None,
     ta_end_nmm: float,
     step_nmm: float = 0.05,
+    stop_on_loss_after_nmm: float | None = None,
 ) -> tuple[QuasiStaticCurve, ContactPath | None]:
     """The quasi-static closing: the free curve up to T_c, then the contact continuation.
 
     With ``obj`` None (no contact) the whole curve is the free one. ``ta_end_nmm`` is the
-    highest torque the drive will apply.
+    highest torque the drive will apply; the curve may end below it when the equilibrium is
+    lost (see :func:`trace_contact`'s ``stop_on_loss_after_nmm``).
     """
     if obj is None or link is None or ta_contact_nmm is None or ta_contact_nmm >= ta_end_nmm:
         return free_curve(model, ta_end_nmm), None
     free = free_curve(model, ta_contact_nmm)
     path = trace_contact(
-        model, obj, link=link, ta_start_nmm=ta_contact_nmm, ta_end_nmm=ta_end_nmm, step_nmm=step_nmm
+        model,
+        obj,
+        link=link,
+        ta_start_nmm=ta_contact_nmm,
+        ta_end_nmm=ta_end_nmm,
+        step_nmm=step_nmm,
+        stop_on_loss_after_nmm=stop_on_loss_after_nmm,
     )
     link_k = path.contact_link
     rows = np.arange(link_k.size)
