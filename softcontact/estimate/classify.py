@@ -17,8 +17,10 @@ uncertainty ρ).
   another phalanx's range lies within one standard error of the fit from the measured K_c:
   MCP and PIP ranges are 3 % apart, less than a typical K_c uncertainty, so contacts next
   to the PIP joint (MCP-like K_c) and MCP contacts at the top of the MCP range are
-  ``ambiguous`` too — their phalanx call is still the more probable one. Link-level guesses within the MCP phalanx carry little information (links 1–4
-differ by under 6 %), which the fraction interval shows.
+  ``ambiguous`` too — their phalanx call is still the more probable one.
+
+Link-level guesses within the MCP phalanx carry little information (links 1–4 differ by
+under 6 %), which the fraction interval shows.
 
 Pure numpy.
 """
