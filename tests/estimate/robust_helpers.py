@@ -9,10 +9,11 @@ Two sources of closings:
 - :func:`servo_trace` and :func:`ramp_trace` build traces the simulator does not make —
   closings that pause, reverse, hold, stall at the current limit, start mid-motion or only
   open — directly from the model, independently of the simulator: the quasi-static path is
-  the free curve θ_a(T_a) (model.md §3) up to the contact torque T_c and the first-order contact response
-  θ_c + (T_a − T_c)/K_c after it (K_c from :func:`softcontact.model.kc_first_contact`), and
-  the sensor is model.md §2 inverted (friction current i_f·sgn(φ̇), Gaussian noise, a 1 mA
-  ADC step, 3000 counts per motor revolution, an arbitrary motor zero).
+  the free curve θ_a(T_a) (model.md §3) up to the contact torque T_c and the first-order
+  contact response θ_c + (T_a − T_c)/K_c after it (K_c from
+  :func:`softcontact.model.kc_first_contact`), and the sensor is model.md §2 inverted
+  (friction current i_f·sgn(φ̇), Gaussian noise, a 1 mA ADC step, 3000 counts per motor
+  revolution, an arbitrary motor zero).
 
 Both go through the real signal conditioning (:func:`softcontact.signal.actuation.
 actuation_arrays`) into :func:`softcontact.estimate.estimate_finger`, as ``estimate`` does.
