@@ -355,8 +355,14 @@ def _ingest_one(
         dest = samples_dir / part
         dest.parent.mkdir(parents=True)
         whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
-        # Dictionary encoding only pays for the finger ids.
-        pq.write_table(whole, dest, use_dictionary=["finger"])
+        # Dictionary encoding only pays for the finger ids and the direction; column
+        # statistics only for time (nothing filters on the others). Both halve write time.
+        pq.write_table(
+            whole,
+            dest,
+            use_dictionary=["finger", "direction"],
+            write_statistics=["t_s"],
+        )
         del whole
     del tables
     return _rows_for(lr, source, sha, digest), False

@@ -128,7 +128,15 @@ def velocity(x: np.ndarray, *, t_s: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if len(x) < 2:
         return np.zeros_like(x)
-    return np.gradient(x, np.asarray(t_s, dtype=np.float64), edge_order=1)
+    t = np.asarray(t_s, dtype=np.float64)
+    # Central differences (x[i+1] − x[i−1]) / (t[i+1] − t[i−1]) inside, one-sided at the
+    # ends: np.gradient's non-uniform formula costs several times more on long logs and
+    # the signal is already low-passed.
+    out = np.empty_like(x)
+    out[1:-1] = (x[2:] - x[:-2]) / (t[2:] - t[:-2])
+    out[0] = (x[1] - x[0]) / (t[1] - t[0])
+    out[-1] = (x[-1] - x[-2]) / (t[-1] - t[-2])
+    return out
 
 
 def motion_direction(
