@@ -42,20 +42,8 @@ if str(ROOT) not in sys.path:
 REPEATS = 3
 GENERIC_N = 100_000
 
-JOINT_STATE_DEF = """std_msgs/Header header
-string[] name
-float64[] position
-float64[] velocity
-float64[] effort
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-"""
+# The schema text rosbag2 stores for JointState (shared with the simulator's writer).
+from softcontact.sim.writers import JOINT_STATE_MSGDEF as JOINT_STATE_DEF  # noqa: E402
 
 
 def _signals(n: int, fs: float = 1000.0):
