@@ -98,6 +98,8 @@ CONTACTS = pa.schema(
         ("p_pip", pa.float64()),
         ("p_dip", pa.float64()),
         ("contact_force_n", pa.float64()),  # Eq. 12 at the end of the K_c window
+        # measured / model preshaping stiffness: K_c and ta_contact are divided by it
+        ("gain_correction", pa.float64()),
         ("message", pa.string()),
     ]
 )

@@ -142,6 +142,9 @@ class FingerEstimate:
     p_pip: float | None = None
     p_dip: float | None = None
     contact_force_n: float | None = None
+    #: Measured over model preshaping stiffness (``self_calibrate``); K_c and T_a at contact
+    #: are divided by it. 1 when not corrected.
+    gain_correction: float | None = None
     #: Per-sample traces: ka_nmm_per_rad, residual_rad, segment.
     traces: dict[str, Any] = field(default_factory=dict)
 
@@ -155,6 +158,11 @@ def _first_at_least(envelope: FloatArray, values: FloatArray) -> NDArray[np.int6
     return np.searchsorted(envelope, values, side="left").astype(np.int64)
 
 
+#: Segment codes inside the estimator; :func:`estimate_finger` returns the labels.
+_REST, _PRESHAPING, _CONTACT = 0, 1, 2
+_SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
+
+
 def estimate_finger(
     t_s: FloatArray,
     current_a: FloatArray,
@@ -165,7 +173,26 @@ def estimate_finger(
     *,
     ctx: EstimatorContext,
 ) -> FingerEstimate:
-    """Estimate the contact state of one closing. Arrays are per sample, time-ordered."""
+    """Estimate the contact state of one closing. Arrays are per sample, time-ordered.
+
+    ``traces["segment"]`` of the result labels every sample ``rest``, ``preshaping`` or
+    ``contact``.
+    """
+    est = _estimate(t_s, current_a, motor_position_rad, ta_nmm, theta_a_rad, direction, ctx=ctx)
+    est.traces["segment"] = _SEGMENT_LABELS[est.traces["segment"]]
+    return est
+
+
+def _estimate(
+    t_s: FloatArray,
+    current_a: FloatArray,
+    motor_position_rad: FloatArray,
+    ta_nmm: FloatArray,
+    theta_a_rad: FloatArray,
+    direction: NDArray[np.integer],
+    *,
+    ctx: EstimatorContext,
+) -> FingerEstimate:
     cfg = ctx.settings
     t = np.asarray(t_s, dtype=float)
     cur = np.asarray(current_a, dtype=float)
@@ -184,7 +211,9 @@ def estimate_finger(
     span = float(th_f.max() - th_f.min())
     # The closing ends where the unfiltered angle first reaches its maximum (the filtered
     # one rounds the corner into the hold, where T_a may still wander at a fixed θ_a).
-    phi0 = float(np.median(phi - th_f / ctx.theta_per_motor_rad))
+    # The filter keeps the mean, so motor angle minus filtered θ_a is the zero (subsampled:
+    # the median of every 4th sample is as good and four times cheaper).
+    phi0 = float(np.median((phi - th_f / ctx.theta_per_motor_rad)[::4]))
     th_raw_all = (phi - phi0) * ctx.theta_per_motor_rad
     i_end = int(np.argmax(th_raw_all >= th_raw_all.max() - 1e-3))
     start_level = 0.25 * cfg.min_motion_rad
@@ -197,19 +226,22 @@ def estimate_finger(
             else f"the finger never closes past {cfg.min_motion_rad} rad from its start "
             f"(it moved {span:.3f} rad, opening)"
         )
-        est.traces["segment"][:] = "rest"
+        est.traces["segment"][:] = _REST
         return est
     i0 = int(above[0])
     seg = est.traces["segment"]
-    seg[:i0] = "rest"
-    seg[i0 : i_end + 1] = "preshaping"
-    seg[i_end + 1 :] = "rest"
+    seg[:i0] = _REST
+    seg[i0 : i_end + 1] = _PRESHAPING
+    seg[i_end + 1 :] = _REST
 
     # --- the forward motion of the closing, with a constant friction sign -------------
     # Standstills (the friction current drops or sticks) and reversals (it flips) inside
     # the closing would put T_a off by i_f·gain or 2·i_f·gain at a fixed θ_a; only samples
     # where the motor turns forward at a new running maximum of θ_a take part.
-    vel = np.gradient(th_f[i0 : i_end + 1], t[i0 : i_end + 1])
+    th_c, t_c = th_f[i0 : i_end + 1], t[i0 : i_end + 1]
+    vel = np.empty_like(th_c)
+    vel[1:] = np.diff(th_c) / np.maximum(np.diff(t_c), 1e-12)
+    vel[0] = vel[1] if vel.size > 1 else 0.0
     th_seg = th_raw_all[i0 : i_end + 1]
     forward = (vel > ctx.moving_velocity_rad_s) & (th_seg >= np.maximum.accumulate(th_seg) - 2e-4)
     idx = i0 + np.flatnonzero(forward)
@@ -238,7 +270,7 @@ def estimate_finger(
         est.message = "the closing ends before every joint turns; nothing to compare"
         return est
     W_pre, W_post = cfg.pre_window_nmm, cfg.kc_window_nmm
-    stride = max(1, (m - r0) // 600)
+    stride = max(1, (m - r0) // 400)
     k = np.arange(r0 + 3, m - 3, stride, dtype=np.int64)
     if k.size == 0:
         est.status = "too_short"
@@ -295,7 +327,7 @@ def estimate_finger(
         pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
         if post_hi >= m or reached < 0.95 * W_post:
             est.contact_detected = True
-            seg[idx[kc_idx] :] = "contact"
+            seg[idx[kc_idx] :] = _CONTACT
             est.t_contact_s = float(tt[kc_idx])
             est.theta_a_contact_rad = theta_c
             est.ta_contact_nmm = (
@@ -326,12 +358,14 @@ def estimate_finger(
             rejected.append(f"t = {tt[kc_idx]:.3f} s (K_c {kc:.2f})")
             continue
         est.contact_detected = True
-        seg[idx[kc_idx] :] = "contact"
+        seg[idx[kc_idx] :] = _CONTACT
         est.t_contact_s = float(tt[kc_idx])
         est.theta_a_contact_rad = theta_c
+        # T_a at contact, corrected by the same gain as K_c (raw = ta_contact · g).
         est.ta_contact_nmm = (
             float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tk)
-        )
+        ) / g
+        est.gain_correction = float(g)
         est.kc_measured_nmm_per_rad = float(kc)
         est.kc_sd_nmm_per_rad = float(kc_sd)
         est.message = note
@@ -395,9 +429,10 @@ def _refine(
         if not np.any(np.isfinite(score)):
             break
         new = int(kk[int(np.argmin(score))] + wlo)
-        if new == kc_idx:
-            break
+        moved = abs(new - kc_idx)
         kc_idx = new
+        if moved < 10:  # recentring the windows on a few samples' shift changes nothing
+            break
     return kc_idx
 
 
@@ -463,5 +498,5 @@ def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) ->
     return {
         "ka_nmm_per_rad": ka,
         "residual_rad": residual,
-        "segment": np.full(n, "preshaping", dtype=object),
+        "segment": np.full(n, _PRESHAPING, dtype=np.int8),
     }

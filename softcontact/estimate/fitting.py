@@ -131,34 +131,36 @@ def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntA
 
 
 def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = True) -> LineFit:
-    """Least-squares line y = a + s·(x − x0), with Huber reweighting when ``robust``.
+    """Least-squares line y = a + s·(x − x0), with one Huber reweighting when ``robust``.
 
-    The slope's SD is the usual (XᵀWX)⁻¹ σ² with σ from the (robust) residual scale.
+    The slope's SD is the usual (XᵀWX)⁻¹ σ² with σ from the weighted residuals.
     """
     x = np.asarray(x, dtype=float) - x0
     y = np.asarray(y, dtype=float)
     n = x.size
+    nan = float("nan")
     if n < 3:
-        return LineFit(float("nan"), float("nan"), float("nan"), float("nan"), n)
+        return LineFit(nan, nan, nan, nan, n)
     w = np.ones(n)
-    for _ in range(2 if robust else 1):
-        sw = w.sum()
-        xm = (w * x).sum() / sw
-        ym = (w * y).sum() / sw
-        sxx = (w * (x - xm) ** 2).sum()
+    for it in range(2 if robust else 1):
+        sw = float(w.sum())
+        xm = float(w @ x) / sw
+        ym = float(w @ y) / sw
+        dx = x - xm
+        sxx = float(w @ (dx * dx))
         if sxx <= 0:
-            return LineFit(float(ym), float("nan"), float("nan"), float("nan"), n)
-        s = (w * (x - xm) * (y - ym)).sum() / sxx
+            return LineFit(ym, nan, nan, nan, n)
+        s = float(w @ (dx * (y - ym))) / sxx
         a = ym - s * xm
         r = y - a - s * x
-        scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) or float(np.std(r)) or 1e-12
-        if not robust:
-            break
-        u = np.abs(r) / (1.345 * scale)
-        w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
-    sigma = float(np.sqrt((w * r**2).sum() / max(w.sum() - 2.0, 1.0)))
-    slope_sd = sigma / np.sqrt(sxx) if sxx > 0 else float("nan")
-    return LineFit(float(a), float(s), float(slope_sd), sigma, n)
+        if it == 0 and robust:
+            # Huber weights with the residuals' MAD as scale (residuals of a LS fit have
+            # zero mean, so the MAD about zero is enough).
+            scale = 1.4826 * float(np.median(np.abs(r))) or float(np.std(r)) or 1e-12
+            ar = np.abs(r)
+            w = np.minimum(1.0, 1.345 * scale / np.maximum(ar, 1e-300))
+    sigma = float(np.sqrt(float(w @ (r * r)) / max(float(w.sum()) - 2.0, 1.0)))
+    return LineFit(float(a), float(s), sigma / np.sqrt(sxx), sigma, n)
 
 
 def noise_sd(y: FloatArray) -> float:

@@ -145,6 +145,7 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
             "p_pip": None,
             "p_dip": None,
             "contact_force_n": None,
+            "gain_correction": 1.0 if kc is not None else None,
             "message": "",
         }
         for k, v in vals.items():
