@@ -406,11 +406,7 @@ def _after_contact_rad(path: Path) -> float:
 
 @pytest.mark.parametrize(
     ("name", "hold_friction"),
-    [
-        xfail_if((n, h) == ("mcp", "zero"), (n, h))
-        for n in HAND_PATHS
-        for h in ("zero", "keep")
-    ],
+    [xfail_if((n, h) == ("mcp", "zero"), (n, h)) for n in HAND_PATHS for h in ("zero", "keep")],
 )
 def test_servo_hold_before_contact(name, hold_friction):
     """The servo stops for 0.5 s at T_a ≈ 14.7 N·mm and resumes. While it stands still the
