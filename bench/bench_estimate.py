@@ -54,6 +54,10 @@ def _with_efficiency(cfg: PipelineConfig, eta: float) -> PipelineConfig:
     return cfg.replace(actuator=dataclasses.replace(cfg.actuator, efficiency=eta))
 
 
+def _with_lag(cfg: PipelineConfig, lag_s: float) -> PipelineConfig:
+    return cfg.replace(simulate=dataclasses.replace(cfg.simulate, lag_s=lag_s))
+
+
 def _simulate(args: tuple[PipelineConfig, Path, int, int, float | None]) -> Path:
     cfg, out, n, seed, noise_ma = args
     run_simulate(cfg, out, n=n, seed=seed, fmt="mixed", noise_ma=noise_ma, fingers=1)
@@ -170,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_pipeline()
     noises = [0.5, 1.0, 2.0, 4.0, 8.0]
     etas = [0.77, 0.63]
+    lags = [0.03, 0.06]  # model.md §7: damping lags θ_a a few hundredths of a rad at 0.5 rad/s
     print("== estimator accuracy (simulate -> files -> ingest -> estimate -> report metrics)")
     with tempfile.TemporaryDirectory(prefix="softcontact-bench-") as tmp:
         work = Path(tmp)
@@ -178,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
         jobs += [
             (_with_efficiency(cfg, e), work / f"eta{e}", n_sweep, 400 + k, None)
             for k, e in enumerate(etas)
+        ]
+        jobs += [
+            (_with_lag(cfg, lag), work / f"lag{lag}", n_sweep, 500 + k, None)
+            for k, lag in enumerate(lags)
         ]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=2) as pool:
@@ -204,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
                     _score(corpus, cal_no_self, work / f"c{e}"),
                 )
             )
+        print("-- finger damping: first-order lag of θ_a behind the quasi-static curve")
+        for lag in lags:
+            print(_row(f"lag {lag * 1e3:g} ms", _score(work / f"lag{lag}", cfg, work / f"l{lag}")))
         print("\n== targets at default noise")
         ok_all = True
         for key, (op, val) in TARGETS.items():
