@@ -192,7 +192,7 @@ class EstimateConfig:
     #: Post-/pre-contact stiffness ratio that counts as a contact (model: ≥ 1.76).
     min_stiffness_ratio: float = _pos(default=1.3)
     #: The stiffness jump must exceed this many standard errors (noise).
-    min_significance: float = _pos(default=6.0)
+    min_significance: float = _pos(default=4.0)
     #: Torque span before the contact used for the preshaping slope (N·mm).
     pre_window_nmm: float = _pos(default=1.5)
     #: Scale K_c by the ratio of the measured to the model preshaping tangent stiffness, which
