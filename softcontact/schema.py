@@ -71,7 +71,7 @@ LOGS = pa.schema(
 SEGMENTS = ("rest", "preshaping", "contact")
 
 #: Estimate statuses: ``ok`` and machine-readable reasons.
-STATUSES = ("ok", "ambiguous", "no_motion", "too_short", "bad_input")
+STATUSES = ("ok", "ambiguous", "no_motion", "too_short", "kc_out_of_range", "bad_input")
 
 #: ESTIMATES/contacts.parquet: formats.md's columns first, then ours.
 CONTACTS = pa.schema(
