@@ -5,9 +5,11 @@ and the filtered actuation torque T_a and actuator angle θ_a. The steps:
 
 1. **Closing.** No motion (θ_a span below ``min_motion_rad``) ends here with ``no_motion``.
    The closing runs from motion start to the largest θ_a; the rest before it and any hold
-   after it do not take part. Within the closing the motor turns one way, so its friction
-   current is compensated with a constant sign (a dead-band flicker of the sign at slow
-   speeds would otherwise jump T_a by 2·i_f·gain).
+   after it do not take part, nor do pauses and reversals inside it: only samples where the
+   motor turns forward at a new maximum of θ_a are used (time in motion collapses the
+   pauses). There the motor turns one way, so its friction current is compensated with a
+   constant sign (a dead-band flicker of the sign at slow speeds, or a standstill, would
+   otherwise shift T_a by i_f·gain at a fixed θ_a).
 2. **Detection** on the part of the closing where every elastic joint turns (past the
    model's breakaway angle, so the preload-overcoming kink is not mistaken for contact).
    Every candidate instant k gets a continuous hinge of T_a on θ_a over local windows
@@ -15,17 +17,21 @@ and the filtered actuation torque T_a and actuator angle θ_a. The steps:
    stiffness ratio s_post/s_pre exceeds ``min_stiffness_ratio`` by more than
    ``min_significance`` standard errors and whose departure from the preshaping line, θ_a
    falling behind it, exceeds ``detect_threshold_rad`` once T_a has risen
-   ``detect_persist_nmm`` further — persistently, beyond what noise explains.
+   ``detect_persist_nmm`` further — persistently, beyond what noise explains. Detection
+   compares stiffness over ``detect_window_nmm`` after each candidate and takes the
+   strongest candidate of each passing run.
 3. **Refinement** backwards to where the departure starts: a change-point search in a
    fixed window around the first detection, minimising the profile likelihood of two
    continuous hinges fitted at once — T_a on θ_a (the stiffness jump, seen in any drive) and
-   θ_a on time (the speed drop, sharp under a torque ramp because the encoder is far less
-   noisy than the current).
+   θ_a on time in motion (the speed drop, sharp under a torque ramp because the encoder is
+   far less noisy than the current; a speed-up, as at a restart, tells nothing).
 4. **K_c** is the robust (Huber) slope of T_a on θ_a over the ``kc_window_nmm`` after the
    refined instant, on unfiltered samples (white noise, honest uncertainty). With
    ``self_calibrate`` it is divided by g = s_pre / K_t,model, the measured over the model
    preshaping tangent stiffness, which cancels gain errors of the current-to-torque
    conversion (efficiency, torque constant) — the slope ratio does not depend on them.
+   A detection whose K_c stays below ``min_stiffness_ratio`` × K_t was noise: the next
+   candidate is tried.
 5. **Classification** of K_c against the model tables at the contact configuration — the
    preshaping configuration at the measured θ_a, which the encoder knows better than the
    current knows T_a — in :mod:`softcontact.estimate.classify`; contact force from Eq. 12 at
