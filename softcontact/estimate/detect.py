@@ -40,7 +40,9 @@ and the filtered actuation torque T_a and actuator angle θ_a. The steps:
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -169,6 +171,19 @@ _REST, _PRESHAPING, _CONTACT = 0, 1, 2
 _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
 
 
+def _labelled_segments(fn: Callable[..., FingerEstimate]) -> Callable[..., FingerEstimate]:
+    """Turn the integer segment codes used inside the estimator into their labels."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> FingerEstimate:
+        est = fn(*args, **kwargs)
+        est.traces["segment"] = _SEGMENT_LABELS[est.traces["segment"]]
+        return est
+
+    return wrapper
+
+
+@_labelled_segments
 def estimate_finger(
     t_s: FloatArray,
     current_a: FloatArray,
@@ -184,21 +199,6 @@ def estimate_finger(
     ``traces["segment"]`` of the result labels every sample ``rest``, ``preshaping`` or
     ``contact``.
     """
-    est = _estimate(t_s, current_a, motor_position_rad, ta_nmm, theta_a_rad, direction, ctx=ctx)
-    est.traces["segment"] = _SEGMENT_LABELS[est.traces["segment"]]
-    return est
-
-
-def _estimate(
-    t_s: FloatArray,
-    current_a: FloatArray,
-    motor_position_rad: FloatArray,
-    ta_nmm: FloatArray,
-    theta_a_rad: FloatArray,
-    direction: NDArray[np.integer],
-    *,
-    ctx: EstimatorContext,
-) -> FingerEstimate:
     cfg = ctx.settings
     t = np.asarray(t_s, dtype=float)
     cur = np.asarray(current_a, dtype=float)
