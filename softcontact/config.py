@@ -108,6 +108,10 @@ class FingerConfig:
     #: Offset of the palmar contact surface from the link axis (model.md §6), used by the
     #: simulator's circle contact and by plots.
     half_thickness_mm: float = _nonneg(default=4.0)
+    #: The finger's viscoelastic relaxation time τ, s: every joint's damping is τ times its
+    #: stiffness (a Kelvin–Voigt finger), so the joints follow their quasi-static angles
+    #: through a first-order lag. 0 is the quasi-static finger. ``calibrate`` identifies it.
+    lag_time_constant_s: float = _nonneg(default=0.0)
 
 
 @dataclass(frozen=True)
@@ -117,11 +121,22 @@ class ActuatorConfig:
     gear_ratio: float = _pos()
     efficiency: float = _pos()
     torque_constant_mnm_per_a: float = _pos()
+    #: Friction current against the motor while the finger closes (motor turning forward), A.
     friction_current_a: float = _nonneg()
     spool_radius_mm: float = _pos()
     counts_per_rev: float = _pos()
     #: Current-limit of the servo (A), used by the position-servo drive of the simulator.
     current_limit_a: float = _pos(default=0.25)
+    #: Friction current while the finger opens (motor turning backward), A; unset: the same
+    #: as ``friction_current_a``. ``calibrate`` fits both when a log opens the finger.
+    friction_current_opening_a: float | None = _nonneg(default=None)
+
+    @property
+    def opening_friction_current_a(self) -> float:
+        """The friction current while opening (``friction_current_a`` when not given)."""
+        if self.friction_current_opening_a is None:
+            return self.friction_current_a
+        return self.friction_current_opening_a
 
 
 @dataclass(frozen=True)

@@ -190,8 +190,12 @@ def actuation_torque_nmm(
     friction_current_a: float,
     r1_mm: float,
     spool_radius_mm: float,
+    friction_current_opening_a: float | None = None,
 ) -> np.ndarray:
-    """Actuation torque T_a = N·η·k_M·(i − i_f·sgn(φ̇))·(r_1/r_s) in N·mm (model.md §2).
+    """Actuation torque T_a = N·η·k_M·(i − i_f·sgn(φ̇))·(r_1/r_s) in N·mm (docs/model.md §2).
+
+    The friction current may differ by direction: ``friction_current_a`` while the motor
+    turns forward (closing), ``friction_current_opening_a`` (default: the same) backward.
 
     Parameters
     ----------
@@ -200,7 +204,9 @@ def actuation_torque_nmm(
     direction : numpy.ndarray of int, shape (n,)
         sgn(φ̇): +1, −1 or 0 (rest: no friction term).
     gear_ratio, efficiency, torque_constant_mnm_per_a, friction_current_a : float
-        N, η, k_M (mN·m/A, i.e. N·mm/A), i_f (A).
+        N, η, k_M (mN·m/A, i.e. N·mm/A), i_f (A) while closing.
+    friction_current_opening_a : float or None
+        i_f (A) while opening; None: ``friction_current_a``.
     r1_mm, spool_radius_mm : float
         MCP moment arm r_1 and spool radius r_s (mm).
 
@@ -210,7 +216,11 @@ def actuation_torque_nmm(
     """
     gain = gear_ratio * efficiency * torque_constant_mnm_per_a * (r1_mm / spool_radius_mm)
     i = np.asarray(current_a, dtype=np.float64)
-    return gain * (i - friction_current_a * np.asarray(direction, dtype=np.float64))
+    d = np.asarray(direction, dtype=np.float64)
+    i_open = friction_current_a if friction_current_opening_a is None else friction_current_opening_a
+    if i_open == friction_current_a:
+        return gain * (i - friction_current_a * d)
+    return gain * (i - np.where(d > 0, friction_current_a, i_open) * d)
 
 
 def actuator_angle_rad(
@@ -328,6 +338,7 @@ def actuation_arrays(
         efficiency=act.efficiency,
         torque_constant_mnm_per_a=act.torque_constant_mnm_per_a,
         friction_current_a=act.friction_current_a,
+        friction_current_opening_a=act.opening_friction_current_a,
         gear_ratio=act.gear_ratio,
         r1_mm=r1,
         spool_radius_mm=act.spool_radius_mm,
