@@ -11,6 +11,10 @@ the springs leave unbalanced, τ = X·T_a − K(θ + θ_0), are carried by the c
 τ = Jᵀ f, so f = J⁻ᵀ τ (Eq. 12). For an elastic joint on its stop the stop takes whatever
 backward torque the spring does not.
 
+A contact that sticks (friction) is also held along the link: the tangential moment arms
+Γ^t of :func:`tangential_gamma_row` are the motion of the palmar surface point along the
+link's axis per joint rotation.
+
 Indices are 0-based in code (joint j = link j), 1-based in the public ``link`` arguments.
 """
 
@@ -30,6 +34,7 @@ __all__ = [
     "jacobian",
     "joint_positions",
     "joint_torque_imbalance",
+    "tangential_gamma_row",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -128,3 +133,31 @@ def contact_point(
     if surface:
         pt = pt + model.half_thickness_mm * np.stack([np.cos(a), -np.sin(a)], axis=-1)
     return pt
+
+
+def tangential_gamma_row(
+    model: FingerModel, theta_rad: ArrayLike, link: int, c_mm: ArrayLike
+) -> FloatArray:
+    """(..., n) tangential moment arms Γ^t_{i,k} of a contact on ``link`` (1-based), mm.
+
+    The contact point lies on the palmar surface, P = p_i + c·u_i + h·n_i (u_i the link's
+    axis, n_i = (cos α_i, −sin α_i) its palmar normal, h = ``model.half_thickness_mm``).
+    Flexing joint k by dθ_k moves P by dθ_k·(r_y, −r_x), r = P − p_k, so its component along
+    u_i is
+
+        Γ^t_{i,k} = u_i·∂P/∂θ_k = Σ_{j=k}^{i−1} L_j·sin(α_i − α_j) − h,   0 for k > i,
+
+    (c drops out: the part of r along u_i turns it only normally). With the sign convention
+    of :func:`gamma_row` (Γ_{i,k} = n_i·∂P/∂θ_k, the object pushing the finger along −n_i
+    with force f_n), a tangential force f_t of the object on the finger along −u_i (toward
+    the finger's base) loads the joints with Γ^t_i·f_t. Broadcasts like :func:`gamma_row`.
+    """
+    i = model.link_index(link)
+    alpha = absolute_angles(theta_rad)
+    c = np.asarray(c_mm, dtype=float)
+    L = model.link_length_mm
+    n = model.n_joints
+    lever = np.where(np.arange(n) < i, L * np.sin(alpha[..., i : i + 1] - alpha), 0.0)
+    tail = np.flip(np.cumsum(np.flip(lever, axis=-1), axis=-1), axis=-1)
+    g = np.zeros(c.shape)[..., None] + tail - model.half_thickness_mm
+    return np.where(np.arange(n) <= i, g, 0.0)
