@@ -43,6 +43,7 @@ def _context(cfg: PipelineConfig) -> EstimatorContext:
         cfg.actuator,
         cfg.estimate,
         rest_velocity_rad_s=cfg.ingest.rest_velocity_rad_s,
+        lag_s=cfg.finger.lag_time_constant_s,
     )
 
 

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from softcontact.config import ActuatorConfig, EstimateConfig
 from softcontact.estimate.classify import KcTable, classify_kc
 from softcontact.estimate.fitting import hinge_scan, kink_fit, line_fit
+from softcontact.signal.dynamics import first_order_lag
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -77,6 +78,10 @@ class EstimatorContext:
     #: N·mm of T_a per A of motor current: N·η·k_M·(r_1/r_s).
     gain_nmm_per_a: float
     friction_current_a: float
+    #: Friction current while the motor turns backward (opening), A.
+    friction_opening_a: float
+    #: The finger's viscoelastic lag τ (s): the estimator works on T_a lagged by it.
+    lag_s: float
     #: θ_a per motor radian: (r_s/r_1)/N.
     theta_per_motor_rad: float
     #: Final tangent stiffness of the free curve (every joint turning), N·mm/rad.
@@ -99,9 +104,11 @@ class EstimatorContext:
         settings: EstimateConfig,
         *,
         rest_velocity_rad_s: float = 0.02,
+        lag_s: float = 0.0,
     ) -> EstimatorContext:
         """Derive the context; ``rest_velocity_rad_s`` is ingest's dead band (a quarter of
-        it separates slow motion from standstill here)."""
+        it separates slow motion from standstill here), ``lag_s`` the finger's lag time
+        constant (``finger.lag_time_constant_s``)."""
         r1 = float(model.moment_arm_mm[0])
         gain = (
             actuator.gear_ratio
@@ -115,6 +122,8 @@ class EstimatorContext:
             settings=settings,
             gain_nmm_per_a=gain,
             friction_current_a=actuator.friction_current_a,
+            friction_opening_a=actuator.opening_friction_current_a,
+            lag_s=float(lag_s),
             theta_per_motor_rad=(actuator.spool_radius_mm / r1) / actuator.gear_ratio,
             kt_nmm_per_rad=float(tangent_stiffness(model, tb + 1.0)),
             theta_break_rad=float(actuator_angle(model, tb)),
@@ -256,9 +265,12 @@ def estimate_finger(
         est.message = "too few samples of forward motion in the closing"
         return est
     gain = ctx.gain_nmm_per_a
-    # The ingested T_a is filter(current)·gain − gain·i_f·sgn; undo the per-sample sign.
-    tf = ta_f[idx] + gain * ctx.friction_current_a * (dirn[idx] - 1.0)
-    traw = gain * (cur[idx] - ctx.friction_current_a)
+    ta_lag, traw_lag = _lagged_torques(ctx, t, cur, ta_f, dirn)
+    # The ingested T_a is filter(current)·gain − gain·i_f·sgn; on the forward samples the
+    # motor turns forward, so the friction sign is +1 whatever the dead band said.
+    flicker = gain * ctx.friction_current_a * (dirn[idx] - 1.0)
+    tf = ta_lag[idx] + flicker
+    traw = traw_lag[idx] + flicker
     thraw = th_raw_all[idx]
     thf = th_f[idx]
     tt = t[idx]
@@ -346,8 +358,13 @@ def estimate_finger(
             return est
         post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
         k_meas, k_sd = post_fit.slope, post_fit.slope_sd
-        if cfg.kc_fit == "tangent":
-            kink = kink_fit(thraw[pre.start : post.stop], traw[pre.start : post.stop], x0=theta_c)
+        if cfg.kc_fit in ("tangent", "hinge"):
+            kink = kink_fit(
+                thraw[pre.start : post.stop],
+                traw[pre.start : post.stop],
+                x0=theta_c,
+                curved=cfg.kc_fit == "tangent",
+            )
             k_meas, k_sd = kink.slope_post, kink.slope_post_sd
         g, g_sd, note = 1.0, 0.0, ""
         pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
@@ -395,6 +412,22 @@ def estimate_finger(
             est.status = "too_short"
             est.message = "stiffening at the very end of the closing; too short to confirm"
     return est
+
+
+def _lagged_torques(
+    ctx: EstimatorContext, t: FloatArray, cur: FloatArray, ta_f: FloatArray, dirn: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Filtered and unfiltered T_a (N·mm), friction-compensated by direction, each passed
+    through the finger's lag (:func:`softcontact.signal.dynamics.first_order_lag`): the
+    finger is on its quasi-static curve at the lagged torque."""
+    i_f = np.where(dirn > 0, ctx.friction_current_a, ctx.friction_opening_a)
+    traw = ctx.gain_nmm_per_a * (cur - i_f * dirn)
+    if ctx.lag_s <= 0:
+        return ta_f, traw
+    return (
+        first_order_lag(ta_f, t, tau_s=ctx.lag_s),
+        first_order_lag(traw, t, tau_s=ctx.lag_s),
+    )
 
 
 def _refine(

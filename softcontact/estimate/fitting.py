@@ -15,7 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["HingeFit", "KinkFit", "LineFit", "hinge_scan", "kink_fit", "line_fit", "noise_sd"]
+__all__ = [
+    "HingeFit",
+    "KinkFit",
+    "LineFit",
+    "autocorrelation_inflation",
+    "hinge_scan",
+    "kink_fit",
+    "line_fit",
+    "noise_sd",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -160,7 +169,27 @@ def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = Tr
             ar = np.abs(r)
             w = np.minimum(1.0, 1.345 * scale / np.maximum(ar, 1e-300))
     sigma = float(np.sqrt(float(w @ (r * r)) / max(float(w.sum()) - 2.0, 1.0)))
-    return LineFit(float(a), float(s), sigma / np.sqrt(sxx), sigma, n)
+    slope_sd = sigma / np.sqrt(sxx) * autocorrelation_inflation(r)
+    return LineFit(float(a), float(s), slope_sd, sigma, n)
+
+
+def autocorrelation_inflation(r: FloatArray) -> float:
+    """Factor by which a least-squares SD computed for white residuals understates the SD
+    when the residuals ``r`` (in sample order) are AR(1)-correlated: √((1 + ρ)/(1 − ρ)),
+    ρ their lag-1 autocorrelation (clipped to 0.98). Lagged or coloured noise (the finger's
+    lag filter, a current loop's own dynamics) makes ρ > 0. A ρ within two standard errors
+    (2/√n) of zero is taken as white noise: inflating by it would only add noise."""
+    r = np.asarray(r, dtype=float)
+    if r.size < 8:
+        return 1.0
+    rc = r - r.mean()
+    den = float(rc @ rc)
+    if den <= 0:
+        return 1.0
+    rho = min(float(rc[1:] @ rc[:-1]) / den, 0.98)
+    if rho <= 2.0 / np.sqrt(r.size):
+        return 1.0
+    return float(np.sqrt((1.0 + rho) / (1.0 - rho)))
 
 
 def noise_sd(y: FloatArray) -> float:
@@ -223,7 +252,7 @@ def kink_fit(
         cov = sigma2 * np.linalg.inv((A * w[:, None]).T @ A)
     except np.linalg.LinAlgError:
         return KinkFit(nan, nan, nan, nan, nan, nan, nan, n)
-    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) * autocorrelation_inflation(r)
     return KinkFit(
         value=float(coef[0]),
         slope_pre=float(coef[1]),

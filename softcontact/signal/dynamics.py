@@ -1,0 +1,94 @@
+"""The finger's viscoelastic lag as a causal filter on the actuation torque (docs/model.md §8).
+
+A Kelvin–Voigt finger has damping D_j = τ·k_j at every joint, so its equations of motion are
+
+    τ·K·θ̇ = X·T_a − K(θ + θ_0) − (contact and stop reactions).
+
+Wherever the quasi-static map T_a ↦ θ is affine (every joint turning, with or without a
+contact that the chain keeps), u = θ + τ·θ̇ is the quasi-static configuration at the
+*current* T_a, and θ is u passed through the first-order lag 1/(1 + τ·s). Because the map is
+affine, lagging θ is the same as lagging its input: the finger sits, at every instant, on its
+quasi-static curve evaluated at the lagged torque
+
+    T̃_a = T_a filtered by 1/(1 + τ·s),     θ_a(t) = θ_a,qs(T̃_a(t)).
+
+This holds across the contact instant too: the contact begins when the lagged finger reaches
+the object, which is where T̃_a reaches the quasi-static contact torque, and after it
+θ_a = θ_c + (T̃_a − T̃_c)/K_c exactly. So the rounded corner that damping puts into
+θ_a(T_a) is a sharp hinge in θ_a(T̃_a), and the estimator works on T̃_a. The filter needs no
+derivative of a measured signal (un-lagging θ_a would differentiate the encoder).
+
+:func:`first_order_lag` integrates the lag exactly for an input that is linear between
+samples (a first-order hold), so it is exact at any sample rate and for uneven sampling.
+
+Pure numpy/scipy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import lfilter
+
+__all__ = ["first_order_lag"]
+
+FloatArray = NDArray[np.float64]
+
+#: Relative spread of the sample intervals below which the fast constant-step filter is used.
+_UNIFORM = 1e-6
+#: A chunk of the uneven-step recurrence spans at most this many time constants.
+_CHUNK_TAUS = 40.0
+
+
+def first_order_lag(x: ArrayLike, t_s: ArrayLike, *, tau_s: float) -> FloatArray:
+    """Causal first-order lag y' = (x − y)/τ of ``x`` sampled at ``t_s``, starting at rest.
+
+    Parameters
+    ----------
+    x : (n,) input samples (any unit).
+    t_s : (n,) strictly increasing sample times, s.
+    tau_s : time constant τ, s; 0 returns a copy of ``x``.
+
+    Returns
+    -------
+    (n,) the lagged signal, in the unit of ``x``; y[0] = x[0] (the finger at rest).
+
+    Notes
+    -----
+    With the input linear between samples k−1 and k (step Δ), the exact update is
+    y_k = a·y_{k−1} + (1 − c)·x_k + (c − a)·x_{k−1}, a = e^{−Δ/τ}, c = τ(1 − a)/Δ.
+    """
+    xv = np.asarray(x, dtype=np.float64)
+    if tau_s <= 0 or xv.size < 2:
+        return xv.copy()
+    t = np.asarray(t_s, dtype=np.float64)
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if float(np.max(np.abs(dt - step))) <= _UNIFORM * step:
+        a = float(np.exp(-step / tau_s))
+        c = tau_s * (1.0 - a) / step
+        y, _ = lfilter([1.0 - c, c - a], [1.0, -a], xv, zi=[a * xv[0]])
+        return np.asarray(y, dtype=np.float64)
+    a = np.exp(-dt / tau_s)
+    c = tau_s * -np.expm1(-dt / tau_s) / dt
+    u = (1.0 - c) * xv[1:] + (c - a) * xv[:-1]
+    return np.concatenate([[xv[0]], _linear_recurrence(a, u, float(xv[0]))])
+
+
+def _linear_recurrence(a: FloatArray, u: FloatArray, y0: float) -> FloatArray:
+    """y_k = a_k·y_{k−1} + u_k for k = 1..n, vectorised in chunks of bounded decay."""
+    log_a = np.log(a)
+    out = np.empty_like(u)
+    start, n = 0, u.size
+    total = np.cumsum(-log_a)
+    y_prev = y0
+    while start < n:
+        base = total[start - 1] if start else 0.0
+        stop = int(np.searchsorted(total, base + _CHUNK_TAUS, side="right"))
+        stop = min(max(stop, start + 1), n)
+        # Within a chunk: y_k = A_k·(y_prev + Σ_{j≤k} u_j/A_j), A_k = Π_{j≤k} a_j.
+        A = np.exp(-(total[start:stop] - base))
+        out[start:stop] = A * (y_prev + np.cumsum(u[start:stop] / A))
+        y_prev = float(out[stop - 1])
+        start = stop
+    return out
