@@ -52,7 +52,6 @@ from numpy.typing import NDArray
 from softcontact.config import ActuatorConfig, EstimateConfig
 from softcontact.estimate.classify import KcTable, classify_kc
 from softcontact.estimate.fitting import hinge_scan, kink_fit, line_fit
-from softcontact.signal.dynamics import first_order_lag
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -63,6 +62,7 @@ from softcontact.model import (
     tangent_stiffness,
     torque_from_actuator_angle,
 )
+from softcontact.signal.dynamics import first_order_lag
 
 __all__ = ["EstimatorContext", "FingerEstimate", "estimate_finger"]
 

@@ -217,7 +217,9 @@ def actuation_torque_nmm(
     gain = gear_ratio * efficiency * torque_constant_mnm_per_a * (r1_mm / spool_radius_mm)
     i = np.asarray(current_a, dtype=np.float64)
     d = np.asarray(direction, dtype=np.float64)
-    i_open = friction_current_a if friction_current_opening_a is None else friction_current_opening_a
+    i_open = friction_current_opening_a
+    if i_open is None:
+        i_open = friction_current_a
     if i_open == friction_current_a:
         return gain * (i - friction_current_a * d)
     return gain * (i - np.where(d > 0, friction_current_a, i_open) * d)
