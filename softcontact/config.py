@@ -239,7 +239,7 @@ class TablesConfig:
 
 @dataclass(frozen=True)
 class SimulateConfig:
-    """Sensor and drive settings of the simulator (issue 3)."""
+    """Sensor and drive settings of the simulator."""
 
     sample_rate_hz: float = _pos(default=1000.0)
     jitter_s: float = _nonneg(default=0.0)
@@ -252,10 +252,26 @@ class SimulateConfig:
     #: Rest before the motion and hold after it (s).
     rest_s: float = _nonneg(default=0.5)
     hold_s: float = _nonneg(default=0.5)
-    #: First-order lag of the finger (s); 0 is quasi-static.
+    #: The finger's viscous time constant τ (s): every joint's damping is τ·k_j (a
+    #: Kelvin–Voigt finger, simulated in time); 0 is quasi-static.
     lag_s: float = _nonneg(default=0.0)
     #: Actuation torque at the end of a closing (N·mm).
     final_ta_nmm: float = _pos(default=23.0)
+    #: Coulomb friction coefficient μ at the finger–object contact (stick and slip); 0:
+    #: frictionless sliding.
+    contact_friction: float = _nonneg(default=0.0)
+    #: Each log's friction current is drawn uniformly in i_f·[1 − x, 1 + x] (0: nominal).
+    friction_spread: float = _frac(default=0.0)
+    #: One "real finger" per run: joint stiffnesses and preloads drawn uniformly within
+    #: ±x of nominal (0: the nominal finger); written to ``true_pipeline.toml``.
+    finger_spread: float = _frac(default=0.0)
+    #: Coloured (Ornstein–Uhlenbeck) current noise: SD (A) and correlation time (s).
+    coloured_noise_a: float = _nonneg(default=0.0)
+    coloured_noise_time_s: float = _pos(default=0.05)
+    #: Encoder counts per motor revolution of the simulated sensor (0: the actuator's).
+    counts_per_rev: float = _nonneg(default=0.0)
+    #: Free closings with their opening written to ``calibration/`` (0: none).
+    calibration_logs: int = _nonneg(default=0)
 
 
 @dataclass(frozen=True)

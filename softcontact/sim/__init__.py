@@ -1,4 +1,4 @@
-"""The simulator: finger closings with known truth, as a servo controller logs them (issue 3).
+"""The simulator: finger closings with known truth, as a servo controller logs them.
 
 - :mod:`~softcontact.sim.contact` — quasi-static contact with a rigid circle (model.md §6).
 - :mod:`~softcontact.sim.drives` — current ramp and position servo with current limit.

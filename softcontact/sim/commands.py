@@ -19,6 +19,7 @@ log's index, so the same seed gives the same bytes.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,11 +33,18 @@ from softcontact.errors import ModelError, OutputError, UsageError
 from softcontact.io.atomic import clean_stale, staged_dir
 from softcontact.model.finger import FingerModel
 from softcontact.model.preshaping import actuator_angle
-from softcontact.model.stiffness import kc_first_contact
+from softcontact.model.stiffness import kc_first_contact, kc_first_contact_sticking
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult
 from softcontact.sim.contact import ContactPath, closing_curve, place_object
-from softcontact.sim.drives import DRIVES, DriveSeries, current_ramp, position_servo
+from softcontact.sim.drives import (
+    DRIVES,
+    DriveSeries,
+    current_ramp,
+    dynamic_series,
+    position_servo,
+)
+from softcontact.sim.dynamics import DriveProfile, simulate_dynamics
 from softcontact.sim.sensor import SensorModel, sample_times
 from softcontact.sim.writers import (
     write_csv,
@@ -115,6 +123,14 @@ class ClosingTruth:
     sample_rate_hz: float
     t0_s: float
     phi0_rad: float
+    contact_mode: str = ""  # sticking / sliding at first contact ("" without contact)
+    contact_friction: float = 0.0
+    kc_frictionless_nmm_per_rad: float = float("nan")
+    friction_current_a: float = float("nan")
+    coloured_noise_a: float = 0.0
+    coloured_noise_time_s: float = float("nan")
+    counts_per_rev: float = float("nan")
+    opening: bool = False
 
 
 @dataclass(frozen=True)
@@ -158,6 +174,163 @@ def _first_event(path: ContactPath | None) -> float:
     return float(path.ta_nmm[changed[0]]) if changed.size else float("nan")
 
 
+@dataclass(frozen=True)
+class _Effects:
+    """The per-log realism settings of :func:`simulate_hand` (resolved)."""
+
+    lag_s: float
+    mu: float
+    opening: bool
+
+
+def _sensor(
+    cfg: PipelineConfig,
+    noise_a: float | None,
+    friction_current_a: float | None,
+    coloured_noise_a: float | None,
+    coloured_noise_time_s: float | None,
+    counts_per_rev: float | None,
+) -> SensorModel:
+    s = SensorModel.from_config(cfg, noise_a=noise_a)
+    ch: dict[str, Any] = {}
+    if friction_current_a is not None:
+        # the opening friction keeps its ratio to the closing one
+        ratio = (s.friction_current_opening_a or s.friction_current_a) / max(
+            s.friction_current_a, 1e-300
+        )
+        ch["friction_current_a"] = float(friction_current_a)
+        ch["friction_current_opening_a"] = float(friction_current_a) * ratio
+    if coloured_noise_a is not None:
+        ch["coloured_noise_a"] = float(coloured_noise_a)
+    if coloured_noise_time_s is not None:
+        ch["coloured_noise_time_s"] = float(coloured_noise_time_s)
+    if counts_per_rev is not None and counts_per_rev > 0:
+        ch["counts_per_rev"] = float(counts_per_rev)
+    for k, v in ch.items():
+        if not np.isfinite(v) or v < 0:
+            raise ModelError(f"{k} must be a finite number >= 0, got {v}")
+    return dataclasses.replace(s, **ch) if ch else s
+
+
+def _plan_finger(cfg, model, sensor, c: Closing, theta_target: float):
+    """(closing, object, quasi-static curve, contact path, motion duration) of one finger."""
+    sim = cfg.simulate
+    if c.drive not in DRIVES:
+        raise ModelError(f"unknown drive {c.drive!r}; expected one of {', '.join(DRIVES)}")
+    ta_end = (
+        sim.final_ta_nmm if c.drive == "ramp" else max(sensor.ta_limit_nmm, sim.final_ta_nmm) + 0.05
+    )
+    obj = None
+    if c.link is not None:
+        if c.fraction is None or c.ta_contact_nmm is None or c.radius_mm is None:
+            raise ModelError(f"finger {c.finger}: a contact needs fraction, torque and radius")
+        if c.ta_contact_nmm >= ta_end:
+            raise ModelError(
+                f"finger {c.finger}: contact torque {c.ta_contact_nmm} N·mm is not reached "
+                f"by the {c.drive} drive (up to {ta_end:.2f} N·mm)"
+            )
+        obj = place_object(
+            model,
+            link=c.link,
+            fraction=c.fraction,
+            ta_contact_nmm=c.ta_contact_nmm,
+            radius_mm=c.radius_mm,
+        )
+    # Far past first contact the finger may slip off or be ejected (no quasi-static
+    # equilibrium): the closing then ends there, as if the drive stalled.
+    curve, path = closing_curve(
+        model,
+        obj,
+        link=c.link,
+        ta_contact_nmm=c.ta_contact_nmm,
+        ta_end_nmm=ta_end,
+        stop_on_loss_after_nmm=2.0 * cfg.estimate.kc_window_nmm,
+    )
+    if c.drive == "ramp":
+        motion = sim.final_ta_nmm / sim.ramp_rate_nmm_per_s
+    else:
+        th_stop = min(theta_target, float(curve.theta_a_at(sensor.ta_limit_nmm)))
+        motion = th_stop / sim.servo_speed_rad_s
+    return c, obj, curve, path, motion
+
+
+def _quasi_static_drive(sim, sensor, c, curve, t_rel, theta_target, sign_v) -> DriveSeries:
+    if c.drive == "ramp":
+        return current_ramp(
+            curve,
+            t_rel,
+            rate_nmm_per_s=sim.ramp_rate_nmm_per_s,
+            final_ta_nmm=min(sim.final_ta_nmm, float(curve.ta_nmm[-1])),
+            rest_s=sim.rest_s,
+            sign_velocity_rad_s=sign_v,
+        )
+    return position_servo(
+        curve,
+        t_rel,
+        speed_rad_s=sim.servo_speed_rad_s,
+        ta_limit_nmm=min(sensor.ta_limit_nmm, float(curve.ta_nmm[-1])),
+        theta_target_rad=theta_target,
+        rest_s=sim.rest_s,
+        sign_velocity_rad_s=sign_v,
+    )
+
+
+def _dynamic_drive(sim, sensor, model, c, obj, curve, t_rel, theta_target, sign_v, fx: _Effects):
+    """The damped/frictional closing (:mod:`~softcontact.sim.dynamics`) at the samples."""
+    prof = DriveProfile(
+        drive=c.drive,
+        rest_s=sim.rest_s,
+        hold_s=sim.hold_s,
+        t_end_s=float(t_rel[-1]) + 1e-3,
+        rate_nmm_per_s=sim.ramp_rate_nmm_per_s,
+        final_ta_nmm=min(sim.final_ta_nmm, float(curve.ta_nmm[-1])),
+        speed_rad_s=sim.servo_speed_rad_s,
+        theta_target_rad=theta_target,
+        ta_limit_nmm=sensor.ta_limit_nmm if c.drive == "servo" else np.inf,
+        opening=fx.opening,
+    )
+    p = simulate_dynamics(model, obj, prof, tau_s=fx.lag_s, mu=fx.mu)
+    tn = prof.nodes()[0]
+    d = dynamic_series(
+        p,
+        t_rel,
+        drive=c.drive,
+        rest_s=sim.rest_s,
+        t_motion_end_s=float(tn[2]),
+        ta_final_nmm=float(np.interp(tn[3], p.t_s, p.ta_nmm)),
+        sign_velocity_rad_s=sign_v,
+    )
+    return d, p
+
+
+def _clock(rng: np.random.Generator, time_origin: str | float) -> float:
+    if not isinstance(time_origin, str):
+        return float(time_origin)
+    if time_origin == "epoch":
+        return round(_EPOCH_BASE_S + rng.uniform(0.0, 1e8), 3)
+    if time_origin == "power_on":
+        return round(rng.uniform(5.0, 5000.0), 3)
+    raise ModelError(f"unknown time origin {time_origin!r}; expected power_on or epoch")
+
+
+def _contact_truth(model, c: Closing, d: DriveSeries, p, fx: _Effects):
+    """(contact, link, fraction, mode, K_c truth, frictionless K_c) of one finger."""
+    if p is None:
+        contact = c.link is not None and np.isfinite(d.t_contact_s)
+        link, frac, mode = c.link, c.fraction, "sliding"
+    else:
+        contact = p.contact_link is not None
+        link, frac, mode = p.contact_link, p.contact_fraction, p.contact_mode
+    if not contact or link is None or frac is None or c.ta_contact_nmm is None:
+        return False, None, None, "", float("nan"), float("nan")
+    if p is not None:
+        frac = float(np.round(frac, 6))
+    cm = frac * model.link_length_mm[link - 1]
+    kc0 = float(kc_first_contact(model, c.ta_contact_nmm, link, cm))
+    kc = float(kc_first_contact_sticking(model, c.ta_contact_nmm, link, cm))
+    return True, link, frac, mode, kc if mode == "sticking" and fx.mu > 0 else kc0, kc0
+
+
 def simulate_hand(
     cfg: PipelineConfig,
     closings: Sequence[Closing],
@@ -169,26 +342,42 @@ def simulate_hand(
     jitter_s: float | None = None,
     time_origin: str | float = "power_on",
     quantised: bool = True,
+    contact_friction: float | None = None,
+    friction_current_a: float | None = None,
+    coloured_noise_a: float | None = None,
+    coloured_noise_time_s: float | None = None,
+    counts_per_rev: float | None = None,
+    opening: bool = False,
 ) -> tuple[SimulatedLog, ...]:
     """Several fingers closing together, sampled on one clock (one log).
 
     Parameters
     ----------
-    cfg : pipeline (finger, actuator, ``[simulate]``).
+    cfg : pipeline (finger, actuator, ``[simulate]``): the true finger of the log.
     closings : one :class:`Closing` per finger (distinct finger ids).
-    noise_a : current noise SD in A (default ``cfg.simulate.current_noise_a``).
+    noise_a : white current noise SD in A (default ``cfg.simulate.current_noise_a``).
     seed : seed of the log's random generator (sample jitter, clock origin, position zero,
         noise).
-    lag_s, sample_rate_hz, jitter_s : override ``[simulate]``.
+    lag_s : the finger's viscous time constant τ, s (default ``simulate.lag_s``); > 0
+        simulates the damped finger in time (:mod:`~softcontact.sim.dynamics`).
+    sample_rate_hz, jitter_s : override ``[simulate]``.
     time_origin : ``power_on`` (seconds since power-on), ``epoch`` (UNIX seconds) or a number
         (the log's clock at its first sample).
     quantised : apply the ADC and position-count quantisation.
+    contact_friction : Coulomb μ at the contact (default ``simulate.contact_friction``).
+    friction_current_a : the motor's friction current while closing, A (default the
+        actuator's; the opening one keeps its ratio to it).
+    coloured_noise_a, coloured_noise_time_s : Ornstein–Uhlenbeck current noise SD (A) and
+        correlation time (s) (default ``[simulate]``).
+    counts_per_rev : encoder counts per motor revolution (default ``simulate.counts_per_rev``
+        or the actuator's).
+    opening : after the hold, open back to rest (ramp down, or servo back to 0) and rest.
 
     Raises
     ------
     ModelError
         If a contact cannot be the first one or its continuation fails (see
-        :func:`~softcontact.sim.contact.place_object`).
+        :func:`~softcontact.sim.contact.place_object`), or a setting is out of range.
     """
     if not closings:
         raise ModelError("no closing to simulate")
@@ -197,139 +386,99 @@ def simulate_hand(
         raise ModelError(f"finger ids repeat in one log: {names}")
     sim = cfg.simulate
     model = FingerModel.from_config(cfg.finger)
-    sensor = SensorModel.from_config(cfg, noise_a=noise_a)
-    lag = sim.lag_s if lag_s is None else float(lag_s)
+    sensor = _sensor(
+        cfg, noise_a, friction_current_a, coloured_noise_a, coloured_noise_time_s, counts_per_rev
+    )
+    fx = _Effects(
+        lag_s=sim.lag_s if lag_s is None else float(lag_s),
+        mu=sim.contact_friction if contact_friction is None else float(contact_friction),
+        opening=bool(opening),
+    )
+    if not (fx.lag_s >= 0 and fx.mu >= 0 and np.isfinite(fx.lag_s + fx.mu)):
+        raise ModelError(f"lag {fx.lag_s} s and friction {fx.mu} must be finite and >= 0")
     rate = sim.sample_rate_hz if sample_rate_hz is None else float(sample_rate_hz)
     jitter = sim.jitter_s if jitter_s is None else float(jitter_s)
     sign_v = 0.25 * cfg.ingest.rest_velocity_rad_s
     theta_target = float(actuator_angle(model, sim.final_ta_nmm))
-    plans = []
-    for c in closings:
-        if c.drive not in DRIVES:
-            raise ModelError(f"unknown drive {c.drive!r}; expected one of {', '.join(DRIVES)}")
-        ta_end = (
-            sim.final_ta_nmm
-            if c.drive == "ramp"
-            else max(sensor.ta_limit_nmm, sim.final_ta_nmm) + 0.05
-        )
-        obj = None
-        if c.link is not None:
-            if c.fraction is None or c.ta_contact_nmm is None or c.radius_mm is None:
-                raise ModelError(f"finger {c.finger}: a contact needs fraction, torque and radius")
-            if c.ta_contact_nmm >= ta_end:
-                raise ModelError(
-                    f"finger {c.finger}: contact torque {c.ta_contact_nmm} N·mm is not reached "
-                    f"by the {c.drive} drive (up to {ta_end:.2f} N·mm)"
-                )
-            obj = place_object(
-                model,
-                link=c.link,
-                fraction=c.fraction,
-                ta_contact_nmm=c.ta_contact_nmm,
-                radius_mm=c.radius_mm,
-            )
-        # Far past first contact the finger may slip off or be ejected (no quasi-static
-        # equilibrium): the closing then ends there, as if the drive stalled.
-        curve, path = closing_curve(
-            model,
-            obj,
-            link=c.link,
-            ta_contact_nmm=c.ta_contact_nmm,
-            ta_end_nmm=ta_end,
-            stop_on_loss_after_nmm=2.0 * cfg.estimate.kc_window_nmm,
-        )
-        if c.drive == "ramp":
-            motion = sim.final_ta_nmm / sim.ramp_rate_nmm_per_s
-        else:
-            th_stop = min(theta_target, float(curve.theta_a_at(sensor.ta_limit_nmm)))
-            motion = th_stop / sim.servo_speed_rad_s
-        plans.append((c, obj, curve, path, motion))
-    duration = sim.rest_s + max(p[4] for p in plans) + sim.hold_s + 3.0 * lag
+    plans = [_plan_finger(cfg, model, sensor, c, theta_target) for c in closings]
+    motion = max(p[4] for p in plans)
+    duration = sim.rest_s + motion + sim.hold_s + 3.0 * fx.lag_s
+    if fx.opening:
+        duration += motion + sim.rest_s
     rng = np.random.default_rng(seed)
     t_rel = sample_times(duration, rate, jitter, rng)
-    if isinstance(time_origin, str):
-        if time_origin == "epoch":
-            t0 = round(_EPOCH_BASE_S + rng.uniform(0.0, 1e8), 3)
-        elif time_origin == "power_on":
-            t0 = round(rng.uniform(5.0, 5000.0), 3)
-        else:
-            raise ModelError(f"unknown time origin {time_origin!r}; expected power_on or epoch")
-    else:
-        t0 = float(time_origin)
-    t_log = t0 + t_rel
+    t0 = _clock(rng, time_origin)
+    dynamic = fx.lag_s > 0 or fx.mu > 0 or fx.opening
     out = []
     for c, obj, curve, path, _ in plans:
         phi0 = float(rng.uniform(-400.0, 400.0))
-        if c.drive == "ramp":
-            d: DriveSeries = current_ramp(
-                curve,
-                t_rel,
-                rate_nmm_per_s=sim.ramp_rate_nmm_per_s,
-                final_ta_nmm=min(sim.final_ta_nmm, float(curve.ta_nmm[-1])),
-                rest_s=sim.rest_s,
-                lag_s=lag,
-                sign_velocity_rad_s=sign_v,
+        p = None
+        if dynamic:
+            d, p = _dynamic_drive(
+                sim, sensor, model, c, obj, curve, t_rel, theta_target, sign_v, fx
             )
         else:
-            d = position_servo(
-                curve,
-                t_rel,
-                speed_rad_s=sim.servo_speed_rad_s,
-                ta_limit_nmm=min(sensor.ta_limit_nmm, float(curve.ta_nmm[-1])),
-                theta_target_rad=theta_target,
-                rest_s=sim.rest_s,
-                lag_s=lag,
-                sign_velocity_rad_s=sign_v,
-            )
+            d = _quasi_static_drive(sim, sensor, c, curve, t_rel, theta_target, sign_v)
         current, position = sensor.log(
-            d.ta_nmm, d.theta_a_rad, d.friction_sign, phi0_rad=phi0, rng=rng, quantised=quantised
-        )
-        contact = c.link is not None and np.isfinite(d.t_contact_s)
-        if contact:
-            assert c.link is not None
-            assert c.fraction is not None
-            assert c.ta_contact_nmm is not None
-            kc = float(
-                kc_first_contact(
-                    model, c.ta_contact_nmm, c.link, c.fraction * model.link_length_mm[c.link - 1]
-                )
-            )
-            final_link = int(curve.link_at(d.ta_final_nmm))
-            final_frac = float(curve.fraction_at(d.ta_final_nmm))
-        else:
-            kc = float("nan")
-            final_link, final_frac = 0, float("nan")
-        truth = ClosingTruth(
-            finger=c.finger,
-            contact=bool(contact),
-            link=c.link if contact else None,
-            phalanx=model.phalanx[c.link - 1] if contact and c.link else "none",
-            position_fraction=c.fraction if contact else None,
-            dip_position=_dip_position(model, cfg, c.link, c.fraction)
-            if contact and c.link and c.fraction is not None
-            else None,
-            drive=c.drive,
-            t_contact_s=t0 + d.t_contact_s if contact else float("nan"),
-            ta_contact_nmm=d.ta_contact_nmm if contact else float("nan"),
-            ta_contact_static_nmm=float(c.ta_contact_nmm) if contact else float("nan"),
-            theta_a_contact_rad=d.theta_a_contact_rad if contact else float("nan"),
-            kc_model_nmm_per_rad=kc,
-            radius_mm=float(c.radius_mm) if obj is not None else float("nan"),
-            object_center_mm=obj.center_mm if obj is not None else (float("nan"), float("nan")),
-            ta_final_nmm=d.ta_final_nmm,
-            stalled=d.stalled,
-            ta_first_event_nmm=_first_event(path) if contact else float("nan"),
-            final_link=final_link or None,
-            final_fraction=final_frac if final_link else None,
-            max_contacts=int(curve.n_contacts.max()),
-            noise_a=sensor.current_noise_a,
-            lag_s=lag,
-            sample_rate_hz=rate,
-            t0_s=t0,
+            d.ta_nmm,
+            d.theta_a_rad,
+            d.friction_sign,
             phi0_rad=phi0,
+            rng=rng,
+            quantised=quantised,
+            t_s=t_rel,
         )
-        out.append(SimulatedLog(c.finger, t_log, current, position, d.ta_nmm, d.theta_a_rad, truth))
+        truth = _truth(cfg, model, sensor, c, obj, curve, path, d, p, fx, rate, t0, phi0)
+        out.append(
+            SimulatedLog(c.finger, t0 + t_rel, current, position, d.ta_nmm, d.theta_a_rad, truth)
+        )
     return tuple(out)
+
+
+def _truth(cfg, model, sensor, c, obj, curve, path, d, p, fx, rate, t0, phi0) -> ClosingTruth:
+    contact, link, frac, mode, kc, kc0 = _contact_truth(model, c, d, p, fx)
+    if contact:
+        final_link = int(curve.link_at(d.ta_final_nmm))
+        final_frac = float(curve.fraction_at(d.ta_final_nmm))
+    else:
+        final_link, final_frac = 0, float("nan")
+    return ClosingTruth(
+        finger=c.finger,
+        contact=bool(contact),
+        link=link if contact else None,
+        phalanx=model.phalanx[link - 1] if contact and link else "none",
+        position_fraction=frac if contact else None,
+        dip_position=_dip_position(model, cfg, link, frac)
+        if contact and link and frac is not None
+        else None,
+        drive=c.drive,
+        t_contact_s=t0 + d.t_contact_s if contact else float("nan"),
+        ta_contact_nmm=d.ta_contact_nmm if contact else float("nan"),
+        ta_contact_static_nmm=float(c.ta_contact_nmm) if contact else float("nan"),
+        theta_a_contact_rad=d.theta_a_contact_rad if contact else float("nan"),
+        kc_model_nmm_per_rad=kc,
+        radius_mm=float(c.radius_mm) if obj is not None else float("nan"),
+        object_center_mm=obj.center_mm if obj is not None else (float("nan"), float("nan")),
+        ta_final_nmm=d.ta_final_nmm,
+        stalled=d.stalled,
+        ta_first_event_nmm=_first_event(path) if contact else float("nan"),
+        final_link=final_link or None,
+        final_fraction=final_frac if final_link else None,
+        max_contacts=int(curve.n_contacts.max()),
+        noise_a=sensor.current_noise_a,
+        lag_s=fx.lag_s,
+        sample_rate_hz=rate,
+        t0_s=t0,
+        phi0_rad=phi0,
+        contact_mode=mode,
+        contact_friction=fx.mu,
+        kc_frictionless_nmm_per_rad=kc0,
+        friction_current_a=sensor.friction_current_a,
+        coloured_noise_a=sensor.coloured_noise_a,
+        coloured_noise_time_s=sensor.coloured_noise_time_s,
+        counts_per_rev=sensor.counts_per_rev,
+        opening=fx.opening,
+    )
 
 
 def simulate_closing(
@@ -348,6 +497,7 @@ def simulate_closing(
     jitter_s: float | None = None,
     time_origin: str | float = "power_on",
     quantised: bool = True,
+    **effects: Any,
 ) -> SimulatedLog:
     """One finger closing, with contact on ``link`` (1-based) or none (``link=None``).
 
@@ -360,6 +510,8 @@ def simulate_closing(
     noise_a : current noise SD, A (default: pipeline; 0: off).
     seed : random seed.
     finger : finger id (default: the pipeline's finger name).
+    effects : ``contact_friction``, ``friction_current_a``, ``coloured_noise_a``,
+        ``coloured_noise_time_s``, ``counts_per_rev``, ``opening``.
     Other arguments as :func:`simulate_hand`.
     """
     c = Closing(finger or cfg.finger.name, link, fraction, ta_contact_nmm, radius_mm, drive)
@@ -373,6 +525,7 @@ def simulate_closing(
         jitter_s=jitter_s,
         time_origin=time_origin,
         quantised=quantised,
+        **effects,
     )[0]
 
 
@@ -537,6 +690,14 @@ def _truth_row(log_id: str, fmt: str, t: ClosingTruth) -> dict[str, Any]:
         "sample_rate_hz": t.sample_rate_hz,
         "t0_s": t.t0_s,
         "phi0_rad": t.phi0_rad,
+        "contact_mode": t.contact_mode,
+        "contact_friction": t.contact_friction,
+        "kc_frictionless_nmm_per_rad": t.kc_frictionless_nmm_per_rad,
+        "friction_current_a": t.friction_current_a,
+        "coloured_noise_a": t.coloured_noise_a,
+        "coloured_noise_time_s": t.coloured_noise_time_s,
+        "counts_per_rev": t.counts_per_rev,
+        "opening": t.opening,
     }
 
 

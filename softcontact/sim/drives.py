@@ -1,4 +1,4 @@
-"""How a servo controller drives the finger: a current ramp or a position servo (issue 3).
+"""How a servo controller drives the finger: a current ramp or a position servo.
 
 Both drives turn a quasi-static closing curve θ_a(T_a) (:class:`~softcontact.sim.contact.
 QuasiStaticCurve`) into a time series T_a(t), θ_a(t) as a controller would run it:
@@ -11,10 +11,11 @@ QuasiStaticCurve`) into a time series T_a(t), θ_a(t) as a controller would run 
   position stalls and the current stays at the limit (the gearhead's static friction holds
   the difference), until the end of the hold.
 
-The finger's damping is an optional first-order lag of θ_a behind the quasi-static angle:
-lag·dθ_a/dt = θ_qs(T_a) − θ_a, i.e. T_a = T_qs(θ_a + lag·dθ_a/dt). The finger's shape at any
-instant is the quasi-static shape at θ_a, so contact happens when θ_a reaches the contact
-angle θ_qs(T_c).
+:func:`current_ramp` and :func:`position_servo` keep an optional first-order lag of θ_a behind
+the quasi-static angle (lag·dθ_a/dt = θ_qs(T_a) − θ_a), which bends the torque at the
+quasi-static contact angle; the simulator itself no longer uses it with a lag: a damped or
+frictional finger is simulated in time by :mod:`~softcontact.sim.dynamics` and sampled by
+:func:`dynamic_series`, where contact begins when the lagged finger touches.
 
 Besides T_a and θ_a each series carries dθ_a/dt and the sign of the friction the motor
 works against (smooth, ``tanh(v / v_s)``, so that it vanishes at rest; +1 while the servo is
@@ -32,11 +33,13 @@ from scipy.signal import lfilter
 
 from softcontact.errors import ModelError
 from softcontact.sim.contact import QuasiStaticCurve
+from softcontact.sim.dynamics import DynamicPath
 
 __all__ = [
     "DRIVES",
     "DriveSeries",
     "current_ramp",
+    "dynamic_series",
     "motion_duration",
     "position_servo",
 ]
@@ -267,4 +270,41 @@ def position_servo(
         theta_a_contact_rad=th_c,
         ta_final_nmm=float(ta_limit_nmm if stalled else curve.ta_at(theta_target_rad)),
         stalled=bool(stalled),
+    )
+
+
+def dynamic_series(
+    path: DynamicPath,
+    t_s: ArrayLike,
+    *,
+    drive: str,
+    rest_s: float,
+    t_motion_end_s: float,
+    ta_final_nmm: float,
+    sign_velocity_rad_s: float = 0.005,
+) -> DriveSeries:
+    """A :class:`DriveSeries` at the sample times from a damped/frictional closing
+    (:func:`~softcontact.sim.dynamics.simulate_dynamics`), linear between its nodes."""
+    t = np.asarray(t_s, dtype=float)
+    ta = np.interp(t, path.t_s, path.ta_nmm)
+    theta = np.interp(t, path.t_s, path.theta_a_rad)
+    v = np.interp(t, path.t_s, np.gradient(path.theta_a_rad, path.t_s))
+    sign = _sign(v, sign_velocity_rad_s)
+    if path.stalled:
+        on = (t >= path.t_stall_s) & (v > -sign_velocity_rad_s)
+        sign = np.where(on, 1.0, sign)
+    return DriveSeries(
+        t_s=t,
+        ta_nmm=ta,
+        theta_a_rad=theta,
+        velocity_rad_s=v,
+        friction_sign=sign,
+        drive=drive,
+        t_motion_start_s=rest_s,
+        t_motion_end_s=float(path.t_stall_s) if path.stalled else t_motion_end_s,
+        t_contact_s=path.t_contact_s,
+        ta_contact_nmm=path.ta_contact_nmm,
+        theta_a_contact_rad=path.theta_a_contact_rad,
+        ta_final_nmm=float(ta_final_nmm),
+        stalled=path.stalled,
     )

@@ -33,6 +33,7 @@ __all__ = [
     "SensorModel",
     "motor_angle_rad",
     "motor_current_a",
+    "ou_noise",
     "quantise",
     "sample_times",
 ]
@@ -56,6 +57,10 @@ class SensorModel:
     current_noise_a : SD of the Gaussian current noise, A.
     adc_step_a : current quantisation step, A (0: none).
     current_limit_a : servo current limit, A.
+    friction_current_opening_a : i_f while the motor turns backward (opening), A (None:
+        ``friction_current_a``).
+    coloured_noise_a : SD of an Ornstein–Uhlenbeck (AR(1)) current noise, A (0: none).
+    coloured_noise_time_s : its correlation time, s.
     """
 
     gear_ratio: float
@@ -68,12 +73,16 @@ class SensorModel:
     current_noise_a: float
     adc_step_a: float
     current_limit_a: float
+    friction_current_opening_a: float | None = None
+    coloured_noise_a: float = 0.0
+    coloured_noise_time_s: float = 0.05
 
     @classmethod
     def from_config(cls, cfg: PipelineConfig, *, noise_a: float | None = None) -> SensorModel:
         """The pipeline's actuator and ``[simulate]`` sensor settings; ``noise_a`` overrides
-        the current noise SD (A)."""
+        the current noise SD (A). ``simulate.counts_per_rev`` > 0 overrides the encoder's."""
         a = cfg.actuator
+        sim = cfg.simulate
         return cls(
             gear_ratio=a.gear_ratio,
             efficiency=a.efficiency,
@@ -81,10 +90,13 @@ class SensorModel:
             friction_current_a=a.friction_current_a,
             spool_radius_mm=a.spool_radius_mm,
             pulley_radius_mm=cfg.finger.joints[0].moment_arm_mm,
-            counts_per_rev=a.counts_per_rev,
+            counts_per_rev=sim.counts_per_rev if sim.counts_per_rev > 0 else a.counts_per_rev,
             current_noise_a=cfg.simulate.current_noise_a if noise_a is None else float(noise_a),
             adc_step_a=cfg.simulate.adc_step_a,
             current_limit_a=a.current_limit_a,
+            friction_current_opening_a=a.opening_friction_current_a,
+            coloured_noise_a=sim.coloured_noise_a,
+            coloured_noise_time_s=sim.coloured_noise_time_s,
         )
 
     @property
@@ -122,12 +134,17 @@ class SensorModel:
         phi0_rad: float,
         rng: np.random.Generator,
         quantised: bool = True,
+        t_s: ArrayLike | None = None,
     ) -> tuple[FloatArray, FloatArray]:
-        """Logged (current_a, position_rad) of a drive series: noise, ADC steps, counts."""
+        """Logged (current_a, position_rad) of a drive series: noise, ADC steps, counts.
+
+        The coloured noise needs the sample times ``t_s`` (s)."""
         i = motor_current_a(self, ta_nmm, friction_sign)
         ta = np.asarray(ta_nmm, dtype=float)
         if self.current_noise_a > 0:
             i = i + rng.normal(0.0, self.current_noise_a, size=ta.shape)
+        if self.coloured_noise_a > 0 and t_s is not None:
+            i = i + ou_noise(t_s, self.coloured_noise_a, self.coloured_noise_time_s, rng)
         phi = motor_angle_rad(self, theta_a_rad, phi0_rad)
         if quantised:
             i = quantise(i, self.adc_step_a)
@@ -138,9 +155,34 @@ class SensorModel:
 def motor_current_a(model: SensorModel, ta_nmm: ArrayLike, friction_sign: ArrayLike) -> FloatArray:
     """Motor current (A) for actuation torque T_a (N·mm) and the friction sign (−1..1)."""
     ta = np.asarray(ta_nmm, dtype=float)
-    return ta / model.torque_per_amp_nmm + model.friction_current_a * np.asarray(
-        friction_sign, dtype=float
+    sg = np.asarray(friction_sign, dtype=float)
+    i_open = (
+        model.friction_current_a
+        if model.friction_current_opening_a is None
+        else model.friction_current_opening_a
     )
+    return ta / model.torque_per_amp_nmm + np.where(
+        sg >= 0, model.friction_current_a * sg, i_open * sg
+    )
+
+
+def ou_noise(
+    t_s: ArrayLike, sd_a: float, corr_time_s: float, rng: np.random.Generator
+) -> FloatArray:
+    """(k,) stationary Ornstein–Uhlenbeck noise of SD ``sd_a`` (A) and correlation time
+    ``corr_time_s`` (s) at the sample times ``t_s``: x_{k+1} = a·x_k + sd·√(1−a²)·N(0, 1),
+    a = exp(−Δt/τ_c) (an AR(1) process for uniform samples)."""
+    t = np.asarray(t_s, dtype=float)
+    e = rng.standard_normal(t.size)
+    if corr_time_s <= 0:
+        return sd_a * e
+    a = np.exp(-np.diff(t) / corr_time_s)
+    x = np.empty(t.size)
+    x[0] = sd_a * e[0]
+    b = sd_a * np.sqrt(1.0 - a * a)
+    for k in range(1, t.size):
+        x[k] = a[k - 1] * x[k - 1] + b[k - 1] * e[k]
+    return x
 
 
 def motor_angle_rad(model: SensorModel, theta_a_rad: ArrayLike, phi0_rad: float) -> FloatArray:

@@ -113,6 +113,14 @@ TRUTH_COLUMNS = (
     "sample_rate_hz",
     "t0_s",
     "phi0_rad",
+    "contact_mode",
+    "contact_friction",
+    "kc_frictionless_nmm_per_rad",
+    "friction_current_a",
+    "coloured_noise_a",
+    "coloured_noise_time_s",
+    "counts_per_rev",
+    "opening",
 )
 
 
