@@ -19,6 +19,17 @@ uncertainty ρ).
   to the PIP joint (MCP-like K_c) and MCP contacts at the top of the MCP range are
   ``ambiguous`` too — their phalanx call is still the more probable one.
 
+Two contact hypotheses (``modes``) are weighed together. **Sliding** is the frictionless
+contact of the paper (the contact point slides along the link); **sticking** holds it
+tangentially too (model.md §5's K_c with the tangential row, :mod:`softcontact.model`),
+which stiffens the finger, most on the PIP links. The posterior is joint over (mode, link,
+fraction) with a mode prior ``sticking_prior``; a sticking point that needs a friction
+ratio |df_t/df_n| above ``max_friction_coefficient`` (or a pulling normal force) is
+impossible and dropped. The phalanx probabilities are marginals over modes, the overlap
+test and the profile cap run over every (mode, phalanx) range, so a K_c that sliding puts on
+one phalanx and sticking on another is ambiguous, and ``p_sticking`` / ``contact_mode``
+report the mode. ``modes=("sliding",)`` is the frictionless classifier alone.
+
 Link-level guesses within the MCP phalanx carry little information (links 1–4 differ by
 under 6 %), which the fraction interval shows.
 
@@ -27,18 +38,43 @@ Pure numpy.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from softcontact.model import FingerModel, kc_first_contact
+from softcontact.errors import ModelError
+from softcontact.model import (
+    FingerModel,
+    free_joints,
+    gamma_row,
+    joint_angles,
+    kc_first_contact,
+    tangential_gamma_row,
+)
 
-__all__ = ["DEFAULT_FRACTIONS", "Classification", "KcTable", "classify_kc", "model_kc_grid"]
+__all__ = [
+    "DEFAULT_FRACTIONS",
+    "MODES",
+    "Classification",
+    "KcTable",
+    "classify_kc",
+    "model_kc_grid",
+    "model_sticking_grid",
+]
 
 PHALANGES = ("MCP", "PIP", "DIP")
+#: Contact hypotheses, in the order grids are stacked.
+MODES = ("sliding", "sticking")
 #: Contact positions considered, as fractions of the link length.
 DEFAULT_FRACTIONS = np.linspace(0.01, 0.99, 99)
+#: Gram determinant below this share of |Γ|²|Γ^t|² (C-weighted): rows parallel (the model's
+#: criterion in :func:`softcontact.model.contact_rates_sticking`).
+_RANK_TOL = 1e-20
+
+FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -57,6 +93,11 @@ class Classification:
     out_of_range: bool
     #: True when K_c falls where two phalanges' model ranges overlap.
     overlap: bool = False
+    #: ``sliding`` or ``sticking``: the more probable contact mode given the data; link,
+    #: fraction and model K_c are that mode's best point on the called phalanx.
+    contact_mode: str = "sliding"
+    #: Posterior probability of the sticking hypothesis (0 when it was not considered).
+    p_sticking: float = 0.0
 
 
 def model_kc_grid(
@@ -69,17 +110,103 @@ def model_kc_grid(
     )
 
 
+def _sticking_link(
+    C: FloatArray, X: FloatArray, e: FloatArray, tn: FloatArray, tt: FloatArray, c: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Sticking (K_c, friction ratio) on one link, (nt, nf), from c-polynomial coefficients.
+
+    The normal row is Γ = c·e + tn (e = 1 for joints up to the link), the tangential row tt
+    does not depend on c, so every C-weighted product is a polynomial in c with (nt,)
+    coefficients. The Gram determinant D = Σ_{j<k} C_j C_k (Γ_j Γ^t_k − Γ_k Γ^t_j)² is
+    summed as squares (exactly 0 when a single compliant joint carries both rows); then
+    Cramer's rule solves GᵀCG df = GᵀCX as in :func:`softcontact.model.contact_rates_sticking`.
+    """
+
+    def dot(u: FloatArray, v: FloatArray) -> FloatArray:
+        return (C * u * v).sum(-1)[:, None]
+
+    aa = c**2 * dot(e, e) + 2 * c * dot(e, tn) + dot(tn, tn)
+    ax = c * dot(e, X) + dot(tn, X)
+    ab = c * dot(e, tt) + dot(tn, tt)
+    bb, bx, xx = dot(tt, tt), dot(tt, X), dot(X, X)
+    cc = C[:, :, None] * C[:, None, :]
+    p = e[None, :, None] * tt[:, None, :] - e[None, None, :] * tt[:, :, None]
+    q = tn[:, :, None] * tt[:, None, :] - tn[:, None, :] * tt[:, :, None]
+    P, Q, R = (0.5 * (cc * u * v).sum((-1, -2))[:, None] for u, v in ((p, p), (p, q), (q, q)))
+    gram = c**2 * P + 2 * c * Q + R
+    full = gram > _RANK_TOL * aa * bb
+    Ds = np.where(full, gram, 1.0)
+    dfn = np.where(
+        full, (bb * ax - ab * bx) / Ds, np.where(aa > 0, ax / np.where(aa > 0, aa, 1), 0)
+    )
+    dft = np.where(full, (aa * bx - ab * ax) / Ds, 0.0)
+    inv_kc = xx - ax * dfn - bx * dft
+    inv_kc = np.where(inv_kc <= 1e-13 * xx, 0.0, inv_kc)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kc = 1.0 / inv_kc
+        ratio = np.abs(dft) / dfn
+    return kc, np.where(dft == 0, 0.0, np.where(dfn > 0, ratio, np.inf))
+
+
+def model_sticking_grid(
+    model: FingerModel, ta_nmm: NDArray[np.float64] | float, fractions: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Sticking K_c (N·mm/rad) and friction ratio |df_t/df_n| on links × fractions.
+
+    Returns two arrays of shape (nt, n_links, nf) for a 1-D ``ta_nmm`` (nt,), or (n_links,
+    nf) for a scalar. The same numbers as :func:`softcontact.model.kc_first_contact_sticking`
+    and :func:`softcontact.model.sticking_friction_ratio`, computed once per torque rather
+    than per grid point (the table build runs it on 801 torques). Ratio +inf: the normal
+    force would not grow, sticking is impossible.
+    """
+    scalar = np.ndim(ta_nmm) == 0
+    ta = np.atleast_1d(np.asarray(ta_nmm, dtype=float))
+    fr = np.asarray(fractions, dtype=float)
+    theta = joint_angles(model, ta)
+    C = np.where(free_joints(model, ta) | ~model.elastic, model.compliance, 0.0)
+    zero = np.zeros(ta.size)
+    n = model.n_joints
+    kcs, ratios = [], []
+    for i in range(n):
+        e = (np.arange(n) <= i).astype(float)
+        tn = gamma_row(model, theta, i + 1, zero)
+        tt = tangential_gamma_row(model, theta, i + 1, zero)
+        kc, ratio = _sticking_link(
+            C, model.transmission, e, tn, tt, fr[None, :] * model.link_length_mm[i]
+        )
+        kcs.append(kc)
+        ratios.append(ratio)
+    kc_all, ratio_all = np.stack(kcs, axis=1), np.stack(ratios, axis=1)
+    return (kc_all[0], ratio_all[0]) if scalar else (kc_all, ratio_all)
+
+
+def _interp_rows(table: FloatArray, ta_grid: FloatArray, ta_nmm: float) -> FloatArray:
+    """Linear interpolation of (nt, ...) rows at T_a, clamped; non-finite entries nearest."""
+    step = ta_grid[1] - ta_grid[0]
+    x = float(np.clip((ta_nmm - ta_grid[0]) / step, 0.0, ta_grid.size - 1.0))
+    i = min(int(x), ta_grid.size - 2)
+    w = x - i
+    out = (1.0 - w) * table[i] + w * table[i + 1]
+    bad = ~(np.isfinite(table[i]) & np.isfinite(table[i + 1]))
+    if np.any(bad):
+        out = np.where(bad, table[i + 1] if w >= 0.5 else table[i], out)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class KcTable:
     """First-contact K_c precomputed on a torque grid, interpolated linearly in T_a.
 
     The estimator looks K_c up once per contact; computing the 7 × 99 model values afresh
-    each time costs more than the rest of the estimate.
+    each time costs more than the rest of the estimate. Holds the sliding (frictionless)
+    grid and, from :meth:`build`, the sticking grid and its friction ratio.
     """
 
     ta_nmm: NDArray[np.float64]  # (nt,) uniform grid
-    kc: NDArray[np.float64]  # (nt, n_links, nf)
+    kc: NDArray[np.float64]  # (nt, n_links, nf), sliding
     fractions: NDArray[np.float64]
+    kc_sticking: NDArray[np.float64] | None = None  # (nt, n_links, nf)
+    friction_ratio: NDArray[np.float64] | None = None  # (nt, n_links, nf), |df_t/df_n|
 
     @classmethod
     def build(
@@ -99,15 +226,152 @@ class KcTable:
             ],
             axis=1,
         )
-        return cls(ta, kc, np.asarray(fractions, dtype=float))
+        kc_stick, ratio = model_sticking_grid(model, ta, fractions)
+        return cls(ta, kc, np.asarray(fractions, dtype=float), kc_stick, ratio)
 
     def at(self, ta_nmm: float) -> NDArray[np.float64]:
-        """(n_links, nf) K_c at T_a (clamped to the grid)."""
-        step = self.ta_nmm[1] - self.ta_nmm[0]
-        x = float(np.clip((ta_nmm - self.ta_nmm[0]) / step, 0.0, self.ta_nmm.size - 1.0))
-        i = min(int(x), self.ta_nmm.size - 2)
-        w = x - i
-        return (1.0 - w) * self.kc[i] + w * self.kc[i + 1]
+        """(n_links, nf) sliding K_c at T_a (clamped to the grid)."""
+        return _interp_rows(self.kc, self.ta_nmm, ta_nmm)
+
+    def at_sticking(self, ta_nmm: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(n_links, nf) sticking K_c and friction ratio at T_a (clamped to the grid)."""
+        if self.kc_sticking is None or self.friction_ratio is None:
+            raise ModelError("this KcTable holds no sticking grid (build it with KcTable.build)")
+        return (
+            _interp_rows(self.kc_sticking, self.ta_nmm, ta_nmm),
+            _interp_rows(self.friction_ratio, self.ta_nmm, ta_nmm),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# classify_kc, step by step. Arrays are (n_modes, n_links, n_fractions).
+# --------------------------------------------------------------------------------------
+
+
+def _mode_grids(
+    model: FingerModel,
+    ta_nmm: float,
+    fr: FloatArray,
+    modes: tuple[str, ...],
+    grid: FloatArray | None,
+    grid_sticking: FloatArray | None,
+    friction_ratio: FloatArray | None,
+) -> tuple[FloatArray, FloatArray]:
+    """Model K_c per mode, stacked, and the friction ratio each point needs (0: sliding)."""
+    unknown = [m for m in modes if m not in MODES]
+    if unknown or not modes or len(set(modes)) != len(modes):
+        raise ModelError(f"modes must be distinct names from {MODES}, got {modes!r}")
+    kcs, ratios = [], []
+    for mode in modes:
+        if mode == "sliding":
+            g = model_kc_grid(model, ta_nmm, fr) if grid is None else np.asarray(grid, float)
+            kcs.append(g)
+            ratios.append(np.zeros_like(g))
+        else:
+            if grid_sticking is None or friction_ratio is None:
+                g_s, r_s = model_sticking_grid(model, ta_nmm, fr)
+                grid_sticking = g_s if grid_sticking is None else grid_sticking
+                friction_ratio = r_s if friction_ratio is None else friction_ratio
+            kcs.append(np.asarray(grid_sticking, dtype=float))
+            ratios.append(np.asarray(friction_ratio, dtype=float))
+    return np.stack(kcs), np.stack(ratios)
+
+
+def _log_prior(
+    model: FingerModel,
+    fr: FloatArray,
+    modes: tuple[str, ...],
+    ratio: FloatArray,
+    sticking_prior: float,
+    max_friction_coefficient: float,
+) -> FloatArray:
+    """log prior weight of each (mode, link, fraction); −inf where impossible.
+
+    Uniform along each phalanx's length and over phalanges; the mode prior (1 − π, π) over
+    the modes asked for, renormalised (a single mode has weight 1). A sticking point needing
+    a friction ratio above the limit, or a pulling normal force (ratio +inf), is dropped.
+    """
+    phal = np.array(model.phalanx)
+    L = model.link_length_mm
+    logw = np.zeros(ratio.shape[1:])
+    for p in PHALANGES:
+        on = phal == p
+        if np.any(on):
+            logw[on] = np.log(L[on] / L[on].sum())[:, None] - np.log(fr.size)
+    prior = np.array([sticking_prior if m == "sticking" else 1.0 - sticking_prior for m in modes])
+    with np.errstate(divide="ignore"):
+        log_mode = np.log(prior / prior.sum()) if len(modes) > 1 else np.zeros(1)
+    possible = np.isfinite(ratio) & (ratio <= max_friction_coefficient)
+    return np.where(possible, logw[None] + log_mode[:, None, None], -np.inf)
+
+
+def _phalanx_posterior(
+    lp: FloatArray, phal: NDArray[np.str_], present: list[str]
+) -> dict[str, float]:
+    """p(phalanx | K_c): the joint posterior summed over modes, links and fractions."""
+    top = float(lp.max())
+    per_phalanx = {
+        p: float(np.exp(lp[:, phal == p] - top).sum()) if p in present else 0.0 for p in PHALANGES
+    }
+    total = sum(per_phalanx.values())
+    return {p: v / total for p, v in per_phalanx.items()}
+
+
+def _mode_ranges(
+    kc_grid: FloatArray, possible: NDArray[np.bool_], phal: NDArray[np.str_], present: list[str]
+) -> list[tuple[str, float, float]]:
+    """(phalanx, lo, hi) model K_c range of every mode on every phalanx, possible points."""
+    out = []
+    for m in range(kc_grid.shape[0]):
+        for p in present:
+            vals = kc_grid[m, phal == p][possible[m, phal == p]]
+            if vals.size:
+                out.append((p, float(vals.min()), float(vals.max())))
+    return out
+
+
+def _overlap(
+    ranges: list[tuple[str, float, float]], best_p: str, kc: float, kc_sd: float, k_sd: float
+) -> bool:
+    """K_c (±k_sd) where two phalanges' ranges overlap, whichever modes they come from, or
+    another phalanx's range within one fit standard error ``kc_sd`` of it."""
+    for a, (p, lo_p, hi_p) in enumerate(ranges):
+        for q, lo_q, hi_q in ranges[a + 1 :]:
+            lo, hi = max(lo_p, lo_q), min(hi_p, hi_q)
+            if q != p and lo < hi and kc + k_sd >= lo and kc - k_sd <= hi:
+                return True
+    return any(q != best_p and max(lo - kc, kc - hi, 0.0) <= kc_sd for q, lo, hi in ranges)
+
+
+def _locate(
+    loglik: FloatArray,
+    z: FloatArray,
+    on: NDArray[np.int64],
+    mode_order: list[int],
+    fr: FloatArray,
+) -> tuple[int, int, int, float, float]:
+    """(mode, link index, fraction index, lo, hi): the most likely point on the called
+    phalanx in the first mode of ``mode_order`` that has a possible point there; lo..hi the
+    fractions on that link within 2σ."""
+    m = next((k for k in mode_order if np.isfinite(loglik[k, on]).any()), mode_order[0])
+    sub = loglik[m, on]
+    li, fi = np.unravel_index(int(np.argmax(sub)), sub.shape)
+    link_idx = int(on[li])
+    near = np.flatnonzero((np.abs(z[m, link_idx]) <= 2.0) & np.isfinite(loglik[m, link_idx]))
+    frac = float(fr[fi])
+    lo, hi = (float(fr[near].min()), float(fr[near].max())) if near.size else (frac, frac)
+    return m, link_idx, int(fi), lo, hi
+
+
+def _dip_share(
+    lp: FloatArray, phal: NDArray[np.str_], fr: FloatArray, boundary: float
+) -> tuple[str, float]:
+    """DIP position A/B and p(A | DIP), summed over modes."""
+    w = np.exp(lp[:, phal == "DIP"] - float(lp.max()))
+    a = float(w[..., fr < boundary].sum())
+    b = float(w[..., fr >= boundary].sum())
+    p_a = a / (a + b) if a + b > 0 else 0.5
+    return ("A" if p_a >= 0.5 else "B"), p_a
 
 
 def classify_kc(
@@ -120,88 +384,75 @@ def classify_kc(
     dip_ab_boundary: float,
     fractions: NDArray[np.float64] | None = None,
     grid: NDArray[np.float64] | None = None,
+    modes: Sequence[str] = MODES,
+    sticking_prior: float = 0.5,
+    max_friction_coefficient: float = math.inf,
+    grid_sticking: NDArray[np.float64] | None = None,
+    friction_ratio: NDArray[np.float64] | None = None,
 ) -> Classification:
-    """Posterior over phalanges, best link and fraction for a measured K_c.
+    """Posterior over contact modes, phalanges, best link and fraction for a measured K_c.
 
     Parameters
     ----------
-    ta_lookup_nmm : torque whose preshaping configuration is the contact configuration.
-    kc_nmm_per_rad, kc_sd_nmm_per_rad : the measured K_c and its 1-σ uncertainty.
+    ta_lookup_nmm : torque whose preshaping configuration is the contact configuration, N·mm.
+    kc_nmm_per_rad, kc_sd_nmm_per_rad : the measured K_c and its 1-σ uncertainty, N·mm/rad.
+    model_rel_uncertainty : relative model uncertainty ρ (dimensionless).
+    dip_ab_boundary : fraction of link 7 separating DIP positions A and B.
     fractions : (nf,) fractions of the link length to consider (default 0.01..0.99).
-    grid : (n_links, nf) model K_c at ``ta_lookup_nmm`` if already known (e.g. interpolated
-        from a precomputed table); computed from the model otherwise.
+    grid : (n_links, nf) sliding model K_c at ``ta_lookup_nmm`` if already known (e.g.
+        :meth:`KcTable.at`); computed from the model otherwise.
+    modes : contact hypotheses to weigh, from ``("sliding", "sticking")``.
+    sticking_prior : prior probability of sticking when both modes are weighed.
+    max_friction_coefficient : the largest friction coefficient μ to allow; sticking points
+        needing |df_t/df_n| > μ are impossible. Default: no limit.
+    grid_sticking, friction_ratio : (n_links, nf) sticking K_c and friction ratio at
+        ``ta_lookup_nmm`` if already known (:meth:`KcTable.at_sticking`); else computed.
     """
     fr = DEFAULT_FRACTIONS if fractions is None else np.asarray(fractions, dtype=float)
-    if grid is None:
-        grid = model_kc_grid(model, ta_lookup_nmm, fr)  # (nl, nf)
-    sd = np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * grid) ** 2)
-    z = (kc_nmm_per_rad - grid) / sd
-    loglik = -0.5 * z**2 - np.log(sd)
-    # Uniform prior along each phalanx's length: weight each point by its share of length.
-    phal = np.array(model.phalanx)
-    L = model.link_length_mm
-    logw = np.zeros_like(loglik)
-    present = [p for p in PHALANGES if np.any(phal == p)]
-    for p in present:
-        on = phal == p
-        logw[on] = np.log(L[on] / L[on].sum())[:, None] - np.log(fr.size)
+    modes = tuple(modes)
+    kc_grid, ratio = _mode_grids(
+        model, ta_lookup_nmm, fr, modes, grid, grid_sticking, friction_ratio
+    )
+    logw = _log_prior(model, fr, modes, ratio, sticking_prior, max_friction_coefficient)
+    possible = np.isfinite(logw)
+    if not possible.any():
+        raise ModelError("no contact hypothesis is possible (friction limit too low?)")
+    sd = np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * kc_grid) ** 2)
+    z = (kc_nmm_per_rad - kc_grid) / sd
+    loglik = np.where(possible, -0.5 * z**2 - np.log(sd), -np.inf)
     lp = loglik + logw
-    top = float(lp.max())
-    per_phalanx = {
-        p: float(np.exp(lp[phal == p] - top).sum()) if p in present else 0.0 for p in PHALANGES
-    }
-    total = sum(per_phalanx.values())
-    probs = {p: v / total for p, v in per_phalanx.items()}
+    phal = np.array(model.phalanx)
+    present = [p for p in PHALANGES if np.any(phal == p) and possible[:, phal == p].any()]
+    probs = _phalanx_posterior(lp, phal, present)
     best_p = max(present, key=lambda p: probs[p])
     confidence = probs[best_p]
     k_sd = float(np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * kc_nmm_per_rad) ** 2))
-    ranges = {p: (float(grid[phal == p].min()), float(grid[phal == p].max())) for p in present}
-    overlap = False
-    for i, p in enumerate(present):
-        for q in present[i + 1 :]:
-            lo = max(ranges[p][0], ranges[q][0])
-            hi = min(ranges[p][1], ranges[q][1])
-            if lo < hi and kc_nmm_per_rad + k_sd >= lo and kc_nmm_per_rad - k_sd <= hi:
-                overlap = True
-    # Near-overlap: another phalanx's range lies within one (fit) standard error of the
-    # measured K_c, as for contacts right next to the PIP joint, whose K_c is MCP-like.
-    for q in present:
-        if q != best_p:
-            lo, hi = ranges[q]
-            gap = max(lo - kc_nmm_per_rad, kc_nmm_per_rad - hi, 0.0)
-            if gap <= kc_sd_nmm_per_rad:
-                overlap = True
+    ranges = _mode_ranges(kc_grid, possible, phal, present)
+    overlap = _overlap(ranges, best_p, kc_nmm_per_rad, kc_sd_nmm_per_rad, k_sd)
     if overlap:
-        profile = {p: float(np.exp(loglik[phal == p].max() - loglik.max())) for p in present}
+        profile = {p: float(np.exp(loglik[:, phal == p].max() - loglik.max())) for p in present}
         confidence = min(confidence, profile[best_p] / sum(profile.values()))
-    on = np.flatnonzero(phal == best_p)
-    sub = loglik[on]
-    li, fi = np.unravel_index(int(np.argmax(sub)), sub.shape)
-    link_idx = int(on[li])
-    frac = float(fr[fi])
-    near = np.flatnonzero(np.abs(z[link_idx]) <= 2.0)
-    lo, hi = (float(fr[near].min()), float(fr[near].max())) if near.size else (frac, frac)
-    dip_pos = None
-    p_a = None
-    if best_p == "DIP":
-        on_dip = phal == "DIP"
-        w = np.exp(lp[on_dip] - top)
-        a = float(w[:, fr < dip_ab_boundary].sum())
-        b = float(w[:, fr >= dip_ab_boundary].sum())
-        p_a = a / (a + b) if a + b > 0 else 0.5
-        dip_pos = "A" if p_a >= 0.5 else "B"
-    out_of_range = bool(np.min(np.abs(z)) > 4.0)
+    mode_mass = np.exp(lp - float(lp.max())).sum(axis=(1, 2))
+    p_stick = (
+        float(mode_mass[modes.index("sticking")] / mode_mass.sum()) if "sticking" in modes else 0.0
+    )
+    contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"
+    order = sorted(range(len(modes)), key=lambda k: modes[k] != contact_mode)
+    m, link_idx, fi, lo, hi = _locate(loglik, z, np.flatnonzero(phal == best_p), order, fr)
+    dip_pos, p_a = _dip_share(lp, phal, fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
     return Classification(
         phalanx=best_p,
         link=link_idx + 1,
-        fraction=frac,
+        fraction=float(fr[fi]),
         fraction_lo=lo,
         fraction_hi=hi,
-        kc_model_nmm_per_rad=float(grid[link_idx, fi]),
+        kc_model_nmm_per_rad=float(kc_grid[m, link_idx, fi]),
         probabilities=probs,
         confidence=float(confidence),
         dip_position=dip_pos,
         p_dip_a=p_a,
-        out_of_range=out_of_range,
+        out_of_range=bool(np.min(np.abs(z[possible])) > 4.0),
         overlap=overlap,
+        contact_mode=contact_mode,
+        p_sticking=p_stick,
     )
