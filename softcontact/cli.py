@@ -120,10 +120,45 @@ def simulate(
     fingers: Annotated[
         int, typer.Option("--fingers", min=1, help="Fingers per log (MCAP formats).")
     ] = 1,
+    lag_ms: Annotated[
+        float | None,
+        typer.Option("--lag-ms", help="Finger damping time constant τ in ms (simulate.lag_s)."),
+    ] = None,
+    mu: Annotated[
+        float | None,
+        typer.Option("--mu", help="Coulomb friction at the contact (simulate.contact_friction)."),
+    ] = None,
+    friction_spread: Annotated[
+        float | None,
+        typer.Option("--friction-spread", help="Per-log friction current in i_f·[1−x, 1+x]."),
+    ] = None,
+    finger_spread: Annotated[
+        float | None,
+        typer.Option("--finger-spread", help="True finger: springs and preloads within ±x."),
+    ] = None,
+    coloured_noise_ma: Annotated[
+        float | None,
+        typer.Option("--coloured-noise-ma", help="Coloured (OU) current noise SD, mA."),
+    ] = None,
+    coloured_noise_ms: Annotated[
+        float | None,
+        typer.Option("--coloured-noise-ms", help="Correlation time of the coloured noise, ms."),
+    ] = None,
+    counts_per_rev: Annotated[
+        float | None,
+        typer.Option("--counts-per-rev", help="Encoder counts per motor revolution."),
+    ] = None,
+    calibration_logs: Annotated[
+        int | None,
+        typer.Option("--calibration-logs", help="Also write N free closings with opening."),
+    ] = None,
     json_: JsonOpt = False,
 ) -> None:
-    """Simulate closings with known truth: logs/ and labels.csv."""
+    """Simulate closings with known truth: logs/, labels.csv, truth.csv, true_pipeline.toml."""
     from softcontact.sim.commands import run_simulate
+
+    def scaled(v: float | None, k: float) -> float | None:
+        return None if v is None else v * k
 
     _emit(
         run_simulate(
@@ -134,6 +169,14 @@ def simulate(
             fmt=fmt.value,
             noise_ma=noise_ma,
             fingers=fingers,
+            lag_s=scaled(lag_ms, 1e-3),
+            contact_friction=mu,
+            friction_spread=friction_spread,
+            finger_spread=finger_spread,
+            coloured_noise_a=scaled(coloured_noise_ma, 1e-3),
+            coloured_noise_time_s=scaled(coloured_noise_ms, 1e-3),
+            counts_per_rev=counts_per_rev,
+            calibration_logs=calibration_logs,
         ),
         json_,
     )

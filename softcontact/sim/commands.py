@@ -46,6 +46,7 @@ from softcontact.sim.drives import (
 )
 from softcontact.sim.dynamics import DriveProfile, simulate_dynamics
 from softcontact.sim.sensor import SensorModel, sample_times
+from softcontact.sim.truefinger import draw_finger, pipeline_toml, true_pipeline
 from softcontact.sim.writers import (
     write_csv,
     write_labels,
@@ -65,6 +66,7 @@ __all__ = [
     "run_simulate",
     "simulate_closing",
     "simulate_hand",
+    "simulate_settings",
     "write_simulation",
 ]
 
@@ -74,7 +76,7 @@ FloatArray = NDArray[np.float64]
 FORMATS = {"csv": ".csv", "mcap": ".mcap", "json": ".mcap"}
 #: Names of the fingers of a multi-finger log (after the pipeline's own finger).
 FINGER_NAMES = ("index", "middle", "ring", "little")
-_OWNED = {"logs", "labels.csv", "truth.csv"}
+_OWNED = {"logs", "labels.csv", "truth.csv", "true_pipeline.toml", "calibration"}
 _EPOCH_BASE_S = 1_700_000_000.0
 
 
@@ -546,6 +548,8 @@ class LogPlan:
     #: Override ``[simulate]`` for this log (None: the pipeline's).
     sample_rate_hz: float | None = None
     jitter_s: float | None = None
+    #: This log's motor friction current while closing, A (None: the actuator's).
+    friction_current_a: float | None = None
 
 
 def _finger_names(cfg: PipelineConfig, k: int) -> list[str]:
@@ -606,6 +610,14 @@ def _draw_closing(
     raise ModelError(f"no feasible contact on link {link} found ({last_err})")
 
 
+def _draw_friction(i_f: float, spread: float, seed: int, idx: int) -> float | None:
+    """A log's friction current, uniform in i_f·[1 − x, 1 + x] (None without spread)."""
+    if spread <= 0:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence([seed, idx, 0xF1C7]))
+    return float(np.round(i_f * rng.uniform(1.0 - spread, 1.0 + spread), 9))
+
+
 def plan_simulation(
     cfg: PipelineConfig,
     *,
@@ -641,6 +653,7 @@ def plan_simulation(
     fmts = ["csv", "mcap", "json"] if fmt == "mixed" else [fmt]
     pre = prefix or ("closing" if fingers == 1 else "hand")
     plans = []
+    i_f, spread = cfg.actuator.friction_current_a, cfg.simulate.friction_spread
     for k in range(n):
         drive = DRIVES[k % 2]
         closings = tuple(
@@ -655,6 +668,7 @@ def plan_simulation(
                 closings=closings,
                 seed=int(np.random.SeedSequence([seed, idx]).generate_state(1)[0]),
                 time_origin="epoch" if k % 3 == 2 else "power_on",
+                friction_current_a=_draw_friction(i_f, spread, seed, idx),
             )
         )
     return plans
@@ -728,6 +742,37 @@ def _write_log(
         write_mcap_json(path, t, names, cur, pos, log_time_s=log_time, metadata=meta)
 
 
+def _write_calibration(cfg: PipelineConfig, stage: Path, noise_a: float | None, seed: int) -> int:
+    """``calibration/free_NNN.csv``: free closings with their opening, drives alternating,
+    and ``calibration/truth.csv``; returns how many."""
+    n = cfg.simulate.calibration_logs
+    if n <= 0:
+        return 0
+    (stage / "calibration").mkdir()
+    rows = []
+    i_f, spread = cfg.actuator.friction_current_a, cfg.simulate.friction_spread
+    for k in range(n):
+        plan = LogPlan(
+            log_id=f"free_{k:03d}",
+            fmt="csv",
+            closings=(Closing(cfg.finger.name, None, drive=DRIVES[k % 2]),),
+            seed=int(np.random.SeedSequence([seed, k, 0xCA1]).generate_state(1)[0]),
+            friction_current_a=_draw_friction(i_f, spread, seed, 100_000 + k),
+        )
+        logs = simulate_hand(
+            cfg,
+            plan.closings,
+            noise_a=noise_a,
+            seed=plan.seed,
+            friction_current_a=plan.friction_current_a,
+            opening=True,
+        )
+        _write_log(stage / "calibration" / f"{plan.log_id}.csv", plan, logs, cfg)
+        rows.append(_truth_row(plan.log_id, "csv", logs[0].truth))
+    write_truth(stage / "calibration" / "truth.csv", rows)
+    return n
+
+
 def write_simulation(
     cfg: PipelineConfig,
     out: Path,
@@ -735,11 +780,15 @@ def write_simulation(
     *,
     noise_a: float | None = None,
     progress: Progress = NULL,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """Simulate ``plans`` and write ``out/logs/*``, ``out/labels.csv``, ``out/truth.csv``.
 
-    ``out`` must be new, empty, or a previous simulate output (only ``logs/``,
-    ``labels.csv``, ``truth.csv``); it is replaced whole, atomically.
+    ``cfg`` is the true pipeline (see :func:`run_simulate`), written to
+    ``out/true_pipeline.toml``; ``simulate.calibration_logs`` free closings with their
+    opening go to ``out/calibration/`` (with their ``truth.csv``; ``seed`` seeds them).
+    ``out`` must be new, empty, or a previous simulate output (only what simulate writes);
+    it is replaced whole, atomically.
     """
     out = Path(out)
     if out.exists():
@@ -769,6 +818,7 @@ def write_simulation(
                 time_origin=plan.time_origin,
                 sample_rate_hz=plan.sample_rate_hz,
                 jitter_s=plan.jitter_s,
+                friction_current_a=plan.friction_current_a,
             )
             _write_log(stage / "logs" / f"{plan.log_id}{FORMATS[plan.fmt]}", plan, logs, cfg)
             counts[plan.fmt] += 1
@@ -789,6 +839,14 @@ def write_simulation(
                 truth.append(_truth_row(plan.log_id, plan.fmt, t))
         write_labels(stage / "labels.csv", labels)
         write_truth(stage / "truth.csv", truth)
+        n_cal = _write_calibration(cfg, stage, noise_a, seed=seed)
+        (stage / "true_pipeline.toml").write_text(
+            pipeline_toml(
+                true_pipeline(cfg),
+                "The true finger, actuator and lag of this simulate run (softcontact simulate).",
+            ),
+            encoding="utf-8",
+        )
     size = sum(p.stat().st_size for p in (out / "logs").iterdir())
     return {
         "out": str(out),
@@ -797,7 +855,36 @@ def write_simulation(
         "contacts": n_contact,
         "formats": {"csv": counts["csv"], "mcap-ros2": counts["mcap"], "mcap-json": counts["json"]},
         "bytes": size,
+        "calibration_logs": n_cal,
+        "true_pipeline": str(out / "true_pipeline.toml"),
     }
+
+
+_EFFECTS = {
+    "lag_s": "--lag-ms",
+    "contact_friction": "--mu",
+    "friction_spread": "--friction-spread",
+    "finger_spread": "--finger-spread",
+    "coloured_noise_a": "--coloured-noise-ma",
+    "coloured_noise_time_s": "--coloured-noise-ms",
+    "counts_per_rev": "--counts-per-rev",
+    "calibration_logs": "--calibration-logs",
+}
+
+
+def simulate_settings(cfg: PipelineConfig, **changes: Any) -> PipelineConfig:
+    """``cfg`` with ``[simulate]`` keys replaced (None: kept), each checked (UsageError
+    naming the CLI option)."""
+    ch = {k: v for k, v in changes.items() if v is not None}
+    for k, v in ch.items():
+        opt = _EFFECTS.get(k, k)
+        if not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+            raise UsageError(f"{opt} must be a finite number >= 0, got {v}")
+        if k in ("friction_spread", "finger_spread") and v >= 1:
+            raise UsageError(f"{opt} must be below 1, got {v}")
+        if k == "coloured_noise_time_s" and v <= 0:
+            raise UsageError(f"{opt} must be > 0, got {v}")
+    return cfg.replace(simulate=dataclasses.replace(cfg.simulate, **ch)) if ch else cfg
 
 
 def run_simulate(
@@ -809,14 +896,25 @@ def run_simulate(
     fmt: str,
     noise_ma: float | None,
     fingers: int,
+    **effects: Any,
 ) -> CommandResult:
     """``softcontact simulate``: ``n`` logs of the default mix into ``out`` (see
-    :func:`plan_simulation`); ``noise_ma`` overrides the pipeline's current noise (mA)."""
+    :func:`plan_simulation`); ``noise_ma`` overrides the pipeline's current noise (mA).
+
+    ``effects`` override ``[simulate]`` keys (:func:`simulate_settings`): ``lag_s``,
+    ``contact_friction``, ``friction_spread``, ``finger_spread``, ``coloured_noise_a``,
+    ``coloured_noise_time_s``, ``counts_per_rev``, ``calibration_logs``. With a finger
+    spread, one finger is drawn for the run (seeded) and every log and label uses it.
+    """
     if noise_ma is not None and noise_ma < 0:
         raise UsageError(f"--noise-ma must be >= 0, got {noise_ma}")
     noise_a = None if noise_ma is None else noise_ma / 1000.0
+    cfg = simulate_settings(cfg, **effects)
+    if cfg.simulate.finger_spread > 0:
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0xF1A6]))
+        cfg = draw_finger(cfg, cfg.simulate.finger_spread, rng)
     plans = plan_simulation(cfg, n=n, seed=seed, fmt=fmt, fingers=fingers)
-    summary = write_simulation(cfg, Path(out), plans, noise_a=noise_a)
+    summary = write_simulation(cfg, Path(out), plans, noise_a=noise_a, seed=seed)
     summary.update({"seed": seed, "fingers": fingers, "pipeline": cfg.name})
     f = summary["formats"]
     text = (
@@ -824,4 +922,6 @@ def run_simulate(
         f"{summary['contacts']} with contact) into {out}/logs: {f['csv']} CSV, "
         f"{f['mcap-ros2']} MCAP-ROS 2, {f['mcap-json']} MCAP-JSON; labels in {out}/labels.csv"
     )
+    if summary["calibration_logs"]:
+        text += f"; {summary['calibration_logs']} free closings in {out}/calibration"
     return CommandResult(exit_code=0, summary=summary, text=text)
