@@ -194,7 +194,7 @@ class EstimateConfig:
     #: few % high on the DIP, whose stiffness keeps rising after contact). ``tangent``: the
     #: slope at the contact instant of a parabola joined to the preshaping line: unbiased,
     #: but about twice as noisy (see the README's benchmark).
-    kc_fit: Literal["secant", "tangent"] = "secant"
+    kc_fit: Literal["secant", "hinge", "tangent"] = "secant"
     #: Torque rise after a candidate instant over which detection compares stiffness (N·mm);
     #: longer than the K_c window, so weak stiffness jumps stand out of heavy noise.
     detect_window_nmm: float = _pos(default=3.0)
@@ -219,6 +219,11 @@ class EstimateConfig:
     model_rel_uncertainty: float = _nonneg(default=0.04)
     #: DIP fraction boundary between position A and B (formats.md: 0.6).
     dip_ab_boundary: float = _frac(default=0.6)
+    #: Finger–object friction coefficients μ that K_c is classified under, with equal prior
+    #: (docs/model.md §9): at each μ the contact sticks where its friction ratio allows and
+    #: slips on the friction-cone edge elsewhere. ``[0.0]`` is the paper's frictionless
+    #: contact alone.
+    friction_coefficients: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6)
 
 
 @dataclass(frozen=True)

@@ -180,6 +180,76 @@ def model_sticking_grid(
     return (kc_all[0], ratio_all[0]) if scalar else (kc_all, ratio_all)
 
 
+def _slip_link(
+    C: FloatArray,
+    X: FloatArray,
+    e: FloatArray,
+    tn: FloatArray,
+    tt: FloatArray,
+    c: FloatArray,
+    mu: float,
+) -> FloatArray:
+    """K_c (nt, nf) of a contact slipping on the friction-cone edge with coefficient μ.
+
+    The force acts along W = Γ + s·μ·Γ^t (s the sign of the sticking solution's df_t), the
+    constraint is the normal one: df_n = ΓᵀCX / ΓᵀCW, 1/K_c = XᵀCX − df_n·XᵀCW; every
+    product is a polynomial in c as in :func:`_sticking_link`.
+    """
+
+    def dot(u: FloatArray, v: FloatArray) -> FloatArray:
+        return (C * u * v).sum(-1)[:, None]
+
+    aa = c**2 * dot(e, e) + 2 * c * dot(e, tn) + dot(tn, tn)
+    ax = c * dot(e, X) + dot(tn, X)
+    ab = c * dot(e, tt) + dot(tn, tt)
+    bx, xx = dot(tt, X), dot(X, X)
+    s = np.sign(aa * bx - ab * ax)  # sign of df_t of the sticking solution (Cramer)
+    den = aa + s * mu * ab
+    ok = den > 0
+    dfn = np.where(ok, ax / np.where(ok, den, 1.0), 0.0)
+    inv_kc = xx - dfn * (ax + s * mu * bx)
+    inv_kc = np.where(inv_kc <= 1e-13 * xx, 0.0, inv_kc)
+    with np.errstate(divide="ignore"):
+        return 1.0 / inv_kc
+
+
+def model_friction_grid(
+    model: FingerModel,
+    ta_nmm: NDArray[np.float64],
+    fractions: NDArray[np.float64],
+    friction_coefficients: Sequence[float],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """K_c (N·mm/rad) of a first contact with friction coefficient μ, for each μ asked for.
+
+    For every (T_a, μ, link, fraction): the sticking K_c where the contact's friction ratio
+    is at most μ, else the K_c of a contact slipping on the friction-cone edge — the numbers
+    of :func:`softcontact.model.kc_first_contact_friction`, computed per torque rather than
+    per point; μ = 0 is the frictionless contact. Returns (nt, nμ, n_links, nf) K_c and the
+    matching "sticks" mask (True where the contact sticks and sticking differs from sliding,
+    i.e. the ratio is > 0).
+    """
+    ta = np.atleast_1d(np.asarray(ta_nmm, dtype=float))
+    fr = np.asarray(fractions, dtype=float)
+    mus = [float(m) for m in friction_coefficients]
+    kc_stick, ratio = model_sticking_grid(model, ta, fr)  # (nt, nl, nf)
+    theta = joint_angles(model, ta)
+    C = np.where(free_joints(model, ta) | ~model.elastic, model.compliance, 0.0)
+    zero = np.zeros(ta.size)
+    n = model.n_joints
+    slip = np.empty((ta.size, len(mus), n, fr.size))
+    for i in range(n):
+        e = (np.arange(n) <= i).astype(float)
+        tn = gamma_row(model, theta, i + 1, zero)
+        tt = tangential_gamma_row(model, theta, i + 1, zero)
+        c = fr[None, :] * model.link_length_mm[i]
+        for k, mu in enumerate(mus):
+            slip[:, k, i] = _slip_link(C, model.transmission, e, tn, tt, c, mu)
+    mu_arr = np.asarray(mus)[None, :, None, None]
+    sticks = ratio[:, None] <= mu_arr
+    kc = np.where(sticks, kc_stick[:, None], slip)
+    return kc, sticks & (ratio[:, None] > 0)
+
+
 def _interp_rows(table: FloatArray, ta_grid: FloatArray, ta_nmm: float) -> FloatArray:
     """Linear interpolation of (nt, ...) rows at T_a, clamped; non-finite entries nearest."""
     step = ta_grid[1] - ta_grid[0]
@@ -207,6 +277,10 @@ class KcTable:
     fractions: NDArray[np.float64]
     kc_sticking: NDArray[np.float64] | None = None  # (nt, n_links, nf)
     friction_ratio: NDArray[np.float64] | None = None  # (nt, n_links, nf), |df_t/df_n|
+    #: Friction coefficients μ of :meth:`at_friction` (empty: none tabulated).
+    friction_coefficients: tuple[float, ...] = ()
+    kc_friction: NDArray[np.float64] | None = None  # (nt, nμ, n_links, nf)
+    sticks_friction: NDArray[np.bool_] | None = None  # (nt, nμ, n_links, nf)
 
     @classmethod
     def build(
@@ -216,7 +290,9 @@ class KcTable:
         ta_max_nmm: float = 40.0,
         step_nmm: float = 0.05,
         fractions: NDArray[np.float64] = DEFAULT_FRACTIONS,
+        friction_coefficients: Sequence[float] = (),
     ) -> KcTable:
+        """Tabulate sliding and sticking K_c, and K_c for each friction coefficient given."""
         ta = np.arange(0.0, ta_max_nmm + step_nmm / 2, step_nmm)
         L = model.link_length_mm
         kc = np.stack(
@@ -227,7 +303,11 @@ class KcTable:
             axis=1,
         )
         kc_stick, ratio = model_sticking_grid(model, ta, fractions)
-        return cls(ta, kc, np.asarray(fractions, dtype=float), kc_stick, ratio)
+        mus = tuple(float(m) for m in friction_coefficients)
+        kc_mu, sticks_mu = model_friction_grid(model, ta, fractions, mus) if mus else (None, None)
+        return cls(
+            ta, kc, np.asarray(fractions, dtype=float), kc_stick, ratio, mus, kc_mu, sticks_mu
+        )
 
     def at(self, ta_nmm: float) -> NDArray[np.float64]:
         """(n_links, nf) sliding K_c at T_a (clamped to the grid)."""
@@ -241,6 +321,14 @@ class KcTable:
             _interp_rows(self.kc_sticking, self.ta_nmm, ta_nmm),
             _interp_rows(self.friction_ratio, self.ta_nmm, ta_nmm),
         )
+
+    def at_friction(self, ta_nmm: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """(nμ, n_links, nf) K_c per friction coefficient and its sticks mask at T_a."""
+        if self.kc_friction is None or self.sticks_friction is None:
+            raise ModelError("this KcTable holds no friction grid (friction_coefficients)")
+        step = self.ta_nmm[1] - self.ta_nmm[0]
+        i = int(np.clip(round((ta_nmm - self.ta_nmm[0]) / step), 0, self.ta_nmm.size - 1))
+        return _interp_rows(self.kc_friction, self.ta_nmm, ta_nmm), self.sticks_friction[i]
 
 
 # --------------------------------------------------------------------------------------
@@ -343,6 +431,14 @@ def _overlap(
     return any(q != best_p and max(lo - kc, kc - hi, 0.0) <= kc_sd for q, lo, hi in ranges)
 
 
+def _hypothesis_order(mass: FloatArray, sticks: NDArray[np.bool_], contact_mode: str) -> list[int]:
+    """Hypotheses (modes or friction coefficients) by posterior mass of the reported mode's
+    points, most probable first: the point reported is taken from the first."""
+    own = sticks if contact_mode == "sticking" else ~sticks
+    per = np.where(own, mass, 0.0).sum(axis=(1, 2))
+    return [int(k) for k in np.argsort(-per, kind="stable")]
+
+
 def _locate(
     loglik: FloatArray,
     z: FloatArray,
@@ -389,6 +485,7 @@ def classify_kc(
     max_friction_coefficient: float = math.inf,
     grid_sticking: NDArray[np.float64] | None = None,
     friction_ratio: NDArray[np.float64] | None = None,
+    friction_hypotheses: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None,
 ) -> Classification:
     """Posterior over contact modes, phalanges, best link and fraction for a measured K_c.
 
@@ -407,13 +504,30 @@ def classify_kc(
         needing |df_t/df_n| > μ are impossible. Default: no limit.
     grid_sticking, friction_ratio : (n_links, nf) sticking K_c and friction ratio at
         ``ta_lookup_nmm`` if already known (:meth:`KcTable.at_sticking`); else computed.
+    friction_hypotheses : (K_c, sticks), each (nμ, n_links, nf), from
+        :meth:`KcTable.at_friction`: instead of ``modes``, weigh a contact with each
+        tabulated friction coefficient μ (uniform prior over them), sticking where its
+        friction ratio allows and slipping on the friction-cone edge elsewhere.
+        ``p_sticking`` is then the posterior mass of the sticking points.
     """
     fr = DEFAULT_FRACTIONS if fractions is None else np.asarray(fractions, dtype=float)
-    modes = tuple(modes)
-    kc_grid, ratio = _mode_grids(
-        model, ta_lookup_nmm, fr, modes, grid, grid_sticking, friction_ratio
-    )
-    logw = _log_prior(model, fr, modes, ratio, sticking_prior, max_friction_coefficient)
+    if friction_hypotheses is not None:
+        kc_grid = np.asarray(friction_hypotheses[0], dtype=float)
+        sticks = np.asarray(friction_hypotheses[1], dtype=bool)
+        modes = tuple("sliding" for _ in range(kc_grid.shape[0]))
+        logw = _log_prior(model, fr, modes, np.zeros_like(kc_grid), 0.0, math.inf) - np.log(
+            kc_grid.shape[0]
+        )
+        logw = np.where(np.isfinite(kc_grid), logw, -np.inf)
+    else:
+        modes = tuple(modes)
+        kc_grid, ratio = _mode_grids(
+            model, ta_lookup_nmm, fr, modes, grid, grid_sticking, friction_ratio
+        )
+        sticks = np.broadcast_to(
+            np.array([m == "sticking" for m in modes])[:, None, None], kc_grid.shape
+        )
+        logw = _log_prior(model, fr, modes, ratio, sticking_prior, max_friction_coefficient)
     possible = np.isfinite(logw)
     if not possible.any():
         raise ModelError("no contact hypothesis is possible (friction limit too low?)")
@@ -432,12 +546,10 @@ def classify_kc(
     if overlap:
         profile = {p: float(np.exp(loglik[:, phal == p].max() - loglik.max())) for p in present}
         confidence = min(confidence, profile[best_p] / sum(profile.values()))
-    mode_mass = np.exp(lp - float(lp.max())).sum(axis=(1, 2))
-    p_stick = (
-        float(mode_mass[modes.index("sticking")] / mode_mass.sum()) if "sticking" in modes else 0.0
-    )
+    mass = np.exp(lp - float(lp.max()))
+    p_stick = float(mass[sticks].sum() / mass.sum())
     contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"
-    order = sorted(range(len(modes)), key=lambda k: modes[k] != contact_mode)
+    order = _hypothesis_order(mass, sticks, contact_mode)
     m, link_idx, fi, lo, hi = _locate(loglik, z, np.flatnonzero(phal == best_p), order, fr)
     dip_pos, p_a = _dip_share(lp, phal, fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
     return Classification(

@@ -128,7 +128,7 @@ class EstimatorContext:
             kt_nmm_per_rad=float(tangent_stiffness(model, tb + 1.0)),
             theta_break_rad=float(actuator_angle(model, tb)),
             ta_break_nmm=tb,
-            kc_table=KcTable.build(model),
+            kc_table=KcTable.build(model, friction_coefficients=_weighed_mus(settings)),
             moving_velocity_rad_s=0.25 * rest_velocity_rad_s,
             free_ta_nmm=(fta := np.unique(np.r_[0.0, breakaway_torques(model), 100.0])),
             free_theta_rad=actuator_angle(model, fta),
@@ -158,6 +158,10 @@ class FingerEstimate:
     p_mcp: float | None = None
     p_pip: float | None = None
     p_dip: float | None = None
+    #: ``sliding`` (frictionless, the paper's contact) or ``sticking``: the hypothesis that
+    #: explains K_c better (docs/model.md §9); None without contact.
+    contact_mode: str | None = None
+    p_sticking: float | None = None
     contact_force_n: float | None = None
     #: Measured over model preshaping stiffness (``self_calibrate``); K_c and T_a at contact
     #: are divided by it. 1 when not corrected.
@@ -168,6 +172,13 @@ class FingerEstimate:
     def row(self) -> dict[str, Any]:
         d = {k: v for k, v in self.__dict__.items() if k != "traces"}
         return d
+
+
+def _weighed_mus(settings: EstimateConfig) -> tuple[float, ...]:
+    """The friction coefficients to tabulate: none when only the frictionless contact is
+    weighed (the sliding grid is that hypothesis)."""
+    mus = tuple(settings.friction_coefficients)
+    return () if all(m == 0 for m in mus) else mus
 
 
 def _first_at_least(envelope: FloatArray, values: FloatArray) -> NDArray[np.int64]:
@@ -497,6 +508,9 @@ def _classify_into(
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
         grid=ctx.kc_table.at(ta_lookup),
+        friction_hypotheses=ctx.kc_table.at_friction(ta_lookup)
+        if ctx.kc_table.friction_coefficients
+        else None,
     )
     est.phalanx = cls.phalanx
     est.link = cls.link
@@ -509,6 +523,8 @@ def _classify_into(
     est.p_mcp = cls.probabilities["MCP"]
     est.p_pip = cls.probabilities["PIP"]
     est.p_dip = cls.probabilities["DIP"]
+    est.contact_mode = cls.contact_mode
+    est.p_sticking = cls.p_sticking
     if cls.out_of_range:
         est.status = "kc_out_of_range"
         est.message = (
