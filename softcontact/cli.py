@@ -283,20 +283,23 @@ def run(
 @app.command()
 @_guarded
 def calibrate(
-    log: Annotated[Path, typer.Argument(help="A motor log of a closing with no contact.")],
+    logs: Annotated[
+        list[Path],
+        typer.Argument(help="Motor logs of free closings (no contact), with hold and opening."),
+    ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Calibrated pipeline TOML to write.")],
     pipeline: PipelineOpt = None,
     finger: Annotated[
-        str | None, typer.Option("--finger", help="Finger to use when the log has several.")
+        str | None, typer.Option("--finger", help="Finger to use when a log has several.")
     ] = None,
     json_: JsonOpt = False,
 ) -> None:
-    """Fit gearhead efficiency and friction current from a no-contact closing."""
+    """Identify the finger from free closings: efficiency, friction per direction, lag, and
+    the elastic joints' springs and preloads as far as the data separate them."""
     from softcontact.estimate.calibrate import run_calibrate
 
-    _existing([log])
-    src = pipeline
-    _emit(run_calibrate(log, _load(src), out, finger=finger), json_)
+    _existing(logs)
+    _emit(run_calibrate(logs, _load(pipeline), out, finger=finger), json_)
 
 
 def main() -> None:

@@ -1,4 +1,17 @@
-"""`softcontact calibrate`: fit the actuator's efficiency and friction from a free closing.
+"""`softcontact calibrate`: identify the finger from free closings and write a pipeline file.
+
+:func:`run_calibrate` reads one or more logs (any ingestible format), prepares each
+(:func:`softcontact.estimate.identify.prepare_log`), identifies the finger jointly
+(:func:`softcontact.estimate.identify.identify`: efficiency, friction per direction, lag τ,
+the elastic joints' springs and preloads as far as the free path separates them, each with
+its SD) and writes a copy of the pipeline with the identified values (comments kept), leaving
+what the data could not determine at its nominal value. Convention: the flexures' stiffness
+is held at design (η and an overall stiffness scale are confounded).
+
+:func:`fit_calibration` below is the older closing-only quick fit (efficiency, friction and a
+preload scale), kept for the benchmark.
+
+The quick fit:
 
 The paper (§6.4) calibrates an "actuated efficiency" by hand against a full closing with no
 contact. Here it is a least-squares fit. In the all-joints-turning stage the free model is
@@ -29,11 +42,18 @@ from numpy.typing import NDArray
 
 from softcontact.config import PipelineConfig, pipeline_from_dict
 from softcontact.errors import InputError, UsageError
+from softcontact.estimate.identify import FreeFingerSpec, Identification, identify, prepare_log
 from softcontact.io.atomic import atomic_file
 from softcontact.model import FingerModel, actuator_angle, breakaway_torques, tangent_stiffness
 from softcontact.results import CommandResult
 
-__all__ = ["CalibrationFit", "fit_calibration", "run_calibrate", "write_calibrated_pipeline"]
+__all__ = [
+    "CalibrationFit",
+    "fit_calibration",
+    "run_calibrate",
+    "updated_pipeline_text",
+    "write_calibrated_pipeline",
+]
 
 
 @dataclass(frozen=True)
@@ -139,92 +159,138 @@ def fit_calibration(
     )
 
 
-def _replace_key(text: str, section: str, key: str, value: float) -> str:
-    """Replace ``key = …`` inside ``[section]`` of TOML text, keeping comments; or add it."""
+def _replace_key(text: str, section: str, key: str, value: object) -> str:
+    """Set ``key = value`` inside ``[section]`` of TOML text, keeping comments; a missing key
+    goes after the section's last assignment (a missing section is appended)."""
     lines = text.splitlines(keepends=True)
-    cur = None
     header = re.compile(r"^\s*\[+([^\]]+)\]+\s*(#.*)?$")
     assign = re.compile(rf"^(\s*{re.escape(key)}\s*=\s*)([^#\n]*?)(\s*(#.*)?)$")
-    sec_end = None
+    cur, last = None, None
     for n, line in enumerate(lines):
         h = header.match(line.rstrip("\n"))
         if h:
-            if cur == section and sec_end is None:
-                sec_end = n
-            cur = h.group(1).strip()
+            cur = h.group(1).strip() if not line.lstrip().startswith("[[") else "[[" + h.group(1)
+            if cur == section:
+                last = n
             continue
-        if cur == section:
+        if cur == section and "=" in line and not line.lstrip().startswith("#"):
             a = assign.match(line.rstrip("\n"))
             if a:
-                lines[n] = f"{a.group(1)}{value!r}{a.group(3)}\n"
+                lines[n] = f"{a.group(1)}{_toml(value)}{a.group(3)}\n"
                 return "".join(lines)
-    insert_at = sec_end if sec_end is not None else len(lines)
-    if cur != section and sec_end is None:
-        lines.append(f"\n[{section}]\n")
-        insert_at = len(lines)
-    lines.insert(insert_at, f"{key} = {value!r}\n")
+            last = n
+    if last is None:
+        return "".join(lines) + f"\n[{section}]\n{key} = {_toml(value)}\n"
+    lines.insert(last + 1, f"{key} = {_toml(value)}\n")
     return "".join(lines)
 
 
-def _scale_preloads(text: str, scale: float, cfg: PipelineConfig) -> str:
-    """Scale every elastic joint's ``preload_rad`` in ``[[finger.joints]]`` blocks."""
-    out: list[str] = []
-    joint = -1
-    in_joint = False
-    for line in text.splitlines(keepends=True):
-        stripped = line.strip()
-        if stripped.startswith("[[finger.joints]]"):
-            joint += 1
-            in_joint = True
-        elif stripped.startswith("["):
-            in_joint = False
-        m = re.match(r"^(\s*preload_rad\s*=\s*)([^#\n]*?)(\s*(#.*)?)$", line.rstrip("\n"))
-        if in_joint and m and cfg.finger.joints[joint].kind == "elastic":
-            new = round(cfg.finger.joints[joint].preload_rad * scale, 6)
-            line = f"{m.group(1)}{new!r}{m.group(3)}\n"
-        out.append(line)
-    return "".join(out)
+def _toml(value: object) -> str:
+    return repr(round(value, 6)) if isinstance(value, float) else repr(value)
 
 
-def write_calibrated_pipeline(cfg: PipelineConfig, fit: CalibrationFit, out: Path) -> str:
+def _set_joint_key(text: str, joint: int, key: str, value: float) -> str:
+    """Set ``key`` in the ``joint``-th ``[[finger.joints]]`` block (added after its last key)."""
+    lines = text.splitlines(keepends=True)
+    starts = [n for n, ln in enumerate(lines) if ln.strip().startswith("[[finger.joints]]")]
+    if joint >= len(starts):
+        raise UsageError(f"{key}: the pipeline text has no joint {joint + 1}")
+    end = next(
+        (n for n in range(starts[joint] + 1, len(lines)) if lines[n].lstrip().startswith("[")),
+        len(lines),
+    )
+    pat = re.compile(rf"^(\s*{re.escape(key)}\s*=\s*)([^#\n]*?)(\s*(#.*)?)$")
+    last = starts[joint]
+    for n in range(starts[joint] + 1, end):
+        m = pat.match(lines[n].rstrip("\n"))
+        if m:
+            lines[n] = f"{m.group(1)}{_toml(value)}{m.group(3)}\n"
+            return "".join(lines)
+        if "=" in lines[n] and not lines[n].lstrip().startswith("#"):
+            last = n
+    lines.insert(last + 1, f"{key} = {_toml(value)}\n")
+    return "".join(lines)
+
+
+def _sd_text(v) -> str:
+    return f"{v.value:.5g} ± {v.sd:.2g}" if v.determined and v.sd is not None else "nominal"
+
+
+def _header(ident: Identification, source: str) -> str:
+    """Comment lines on top of the written pipeline: what was fitted, how, what was not."""
+    rows = [
+        f"# Calibrated by `softcontact calibrate` from {source} on {', '.join(ident.logs)}.",
+        f"# Convention: {ident.convention}.",
+        f"# efficiency {_sd_text(ident.efficiency)}; friction closing "
+        f"{_sd_text(ident.friction_closing_a)} A, opening {_sd_text(ident.friction_opening_a)} A;"
+        f" lag {_sd_text(ident.tau_s)} s; elastic joints fitted: {ident.mode}.",
+    ]
+    rows += [
+        f"# {n}: stiffness {_sd_text(ident.stiffness[n])} N·mm/rad, preload "
+        f"{_sd_text(ident.preload[n])} rad"
+        for n in ident.stiffness
+    ]
+    rows += [f"# not determined: {u}" for u in ident.undetermined]
+    return "\n".join(rows) + "\n"
+
+
+def updated_pipeline_text(text: str, cfg: PipelineConfig, ident: Identification) -> str:
+    """The pipeline text with every determined value set (comments and layout kept)."""
+    text = _replace_key(text, "actuator", "efficiency", ident.efficiency.value)
+    fc, fo = ident.friction_closing_a, ident.friction_opening_a
+    text = _replace_key(text, "actuator", "friction_current_a", max(fc.value, 0.0))
+    if fo.determined:
+        text = _replace_key(text, "actuator", "friction_current_opening_a", max(fo.value, 0.0))
+    if ident.tau_s.determined:
+        text = _replace_key(text, "finger", "lag_time_constant_s", max(ident.tau_s.value, 0.0))
+    names = [j.name for j in cfg.finger.joints]
+    for n, v in ident.stiffness.items():
+        if v.determined:
+            text = _set_joint_key(text, names.index(n), "stiffness_nmm_per_rad", v.value)
+        if ident.preload[n].determined:
+            text = _set_joint_key(text, names.index(n), "preload_rad", ident.preload[n].value)
+    return text
+
+
+def write_calibrated_pipeline(
+    cfg: PipelineConfig, fit: Identification | CalibrationFit, out: Path
+) -> str:
     """Write the source pipeline with the calibrated values; validate it first. Returns text."""
     src = Path(cfg.source)
     try:
         text = src.read_text(encoding="utf-8")
     except OSError as exc:
         raise UsageError(f"{src}: cannot read the pipeline to calibrate ({exc.strerror})") from None
-    text = _replace_key(text, "actuator", "efficiency", round(fit.efficiency, 5))
-    text = _replace_key(
-        text, "actuator", "friction_current_a", round(max(fit.friction_current_a, 0.0), 6)
-    )
-    if fit.preload_scale is not None:
-        text = _scale_preloads(text, fit.preload_scale, cfg)
-    header = (
-        f"# Calibrated by `softcontact calibrate` from {cfg.source}: efficiency "
-        f"{fit.efficiency:.4f} ± {fit.efficiency_sd:.4f}, friction current "
-        f"{fit.friction_current_a * 1e3:.2f} mA"
-        + (f", preload scale {fit.preload_scale:.4f}" if fit.preload_scale is not None else "")
-        + f"; residual {fit.residual_rms_nmm:.3f} N·mm RMS.\n"
-    )
-    text = header + text
+    if isinstance(fit, CalibrationFit):
+        text = _quick_fit_text(text, cfg, fit)
+    else:
+        text = _header(fit, cfg.source) + updated_pipeline_text(text, cfg, fit)
     pipeline_from_dict(tomllib.loads(text), source=str(out))  # must load back
     with atomic_file(out) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return text
 
 
-def run_calibrate(
-    log: Path, cfg: PipelineConfig, out: Path, *, finger: str | None = None
-) -> CommandResult:
-    """Fit the calibration on one log's no-contact closing and write ``out`` (a pipeline)."""
+def _quick_fit_text(text: str, cfg: PipelineConfig, fit: CalibrationFit) -> str:
+    text = _replace_key(text, "actuator", "efficiency", round(fit.efficiency, 5))
+    text = _replace_key(
+        text, "actuator", "friction_current_a", round(max(fit.friction_current_a, 0.0), 6)
+    )
+    if fit.preload_scale is not None:
+        for n, j in enumerate(cfg.finger.joints):
+            if j.kind == "elastic":
+                text = _set_joint_key(text, n, "preload_rad", j.preload_rad * fit.preload_scale)
+    return (
+        f"# Calibrated by `softcontact calibrate` (quick fit) from {cfg.source}: efficiency "
+        f"{fit.efficiency:.4f} ± {fit.efficiency_sd:.4f}.\n" + text
+    )
+
+
+def _finger_table(log: Path, cfg: PipelineConfig, finger: str | None) -> tuple[str, Any]:
+    """One finger's SAMPLES table of ``log`` (``--finger`` chooses among several)."""
     from softcontact.ingest import load_log
 
-    out = Path(out)
-    if out.resolve() == Path(cfg.source).resolve():
-        raise UsageError(f"{out}: would overwrite the input pipeline; choose another --out")
     tables = load_log(Path(log), cfg)
-    if not tables:
-        raise InputError(f"{log}: no finger data")
     if finger is None:
         if len(tables) > 1:
             raise UsageError(
@@ -233,65 +299,103 @@ def run_calibrate(
         finger = next(iter(tables))
     if finger not in tables:
         raise UsageError(f"{log}: no finger {finger!r} (has {', '.join(sorted(tables))})")
-    df = tables[finger]
-    model = FingerModel.from_config(cfg.finger)
-    a = cfg.actuator
-    # A contact would bend the torque-angle curve away from the free model and the fit
-    # would return nonsense: refuse such a log rather than calibrate on it.
-    from softcontact.estimate.commands import estimate_table
-    from softcontact.estimate.detect import EstimatorContext
+    return finger, tables[finger]
 
-    check = estimate_table(df, EstimatorContext.build(model, a, cfg.estimate))
-    if check.contact_detected:
-        raise InputError(
-            f"{log} [{finger}]: the closing touches something at t = {check.t_contact_s:.3f} s "
-            f"(T_a {check.ta_contact_nmm:.2f} N·mm); calibrate needs a closing without contact"
-        )
-    if check.status == "no_motion":
-        raise InputError(f"{log} [{finger}]: the finger does not move ({check.message})")
-    try:
-        fit = fit_calibration(
-            df["current_a"].to_numpy(),
-            df["theta_a_rad"].to_numpy(),
-            df["direction"].to_numpy(),
-            model=model,
-            gear_ratio=a.gear_ratio,
-            torque_constant_mnm_per_a=a.torque_constant_mnm_per_a,
-            spool_radius_mm=a.spool_radius_mm,
-        )
-    except InputError as exc:
-        raise InputError(f"{log} [{finger}]: {exc}") from None
-    if not 0.05 <= fit.efficiency <= 1.0 or fit.friction_current_a < 0:
-        raise InputError(
-            f"{log} [{finger}]: the fit is not physical (efficiency {fit.efficiency:.3f}, "
-            f"friction current {fit.friction_current_a * 1e3:.1f} mA); is the pipeline's "
-            "actuator (gear ratio, torque constant, spool) right for this finger?"
-        )
-    write_calibrated_pipeline(cfg, fit, out)
-    summary: dict[str, Any] = {
-        "log": str(log),
-        "finger": finger,
-        "out": str(out),
-        **fit.__dict__,
-        "efficiency_before": a.efficiency,
-        "friction_current_before_a": a.friction_current_a,
-    }
+
+def _text_summary(ident: Identification, cfg: PipelineConfig, out: Path) -> str:
+    """The human summary: each value with its SD, then what was not determined."""
+    a = cfg.actuator
+
+    def row(label: str, v, unit: str, scale: float = 1.0, nd: int = 4) -> str:
+        new = f"{v.value * scale:.{nd}f} ± {v.sd * scale:.{nd}f}" if v.determined else "nominal"
+        return f"  {label:<22} {v.nominal * scale:.{nd}f} -> {new} {unit}"
+
     lines = [
-        f"calibrate: {log} [{finger}], {fit.n_moving} moving samples"
-        + (" (closing and opening)" if fit.opens else " (closing only)"),
-        f"  efficiency        {a.efficiency:.4f} -> {fit.efficiency:.4f} ± {fit.efficiency_sd:.4f}",
-        f"  friction current  {a.friction_current_a * 1e3:.2f} -> "
-        f"{fit.friction_current_a * 1e3:.2f} ± {fit.friction_current_sd_a * 1e3:.2f} mA",
-        f"  current offset    {fit.current_offset_a * 1e3:.2f} mA",
-        "  preload scale     "
-        + (
-            f"{fit.preload_scale:.4f} ± {fit.preload_scale_sd or 0:.4f}"
-            if fit.preload_scale is not None
-            else "not fitted (the log does not open the finger, so friction and preload "
-            "cannot be told apart)"
-        ),
-        f"  residual          {fit.residual_rms_a * 1e3:.2f} mA RMS"
-        f" = {fit.residual_rms_nmm:.3f} N·mm",
-        f"  wrote {out}",
+        f"calibrate: {len(ident.logs)} log(s), {ident.n_samples} samples fitted; "
+        f"elastic joints fitted: {ident.mode}",
+        f"  convention: {ident.convention}",
+        row("efficiency", ident.efficiency, ""),
+        row("friction closing", ident.friction_closing_a, "mA", 1e3, 2),
+        row("friction opening", ident.friction_opening_a, "mA", 1e3, 2),
+        row("lag time constant", ident.tau_s, "s", 1.0, 4),
     ]
-    return CommandResult(0, summary, "\n".join(lines))
+    for n in ident.stiffness:
+        lines.append(row(f"{n} stiffness", ident.stiffness[n], "N·mm/rad", 1.0, 3))
+        lines.append(row(f"{n} preload", ident.preload[n], "rad", 1.0, 4))
+    lines.append(
+        f"  residual {ident.residual_rms_nmm:.3f} N·mm RMS; SDs inflated ×"
+        f"{ident.sd_inflation:.1f}^½ for autocorrelated residuals; current offsets "
+        + ", ".join(f"{v * 1e3:.2f}" for v in ident.current_offset_a)
+        + " mA"
+    )
+    lines += [f"  not determined: {u}" for u in ident.undetermined]
+    lines.append(f"  wrote {out}")
+    del a
+    return "\n".join(lines)
+
+
+def run_calibrate(
+    logs: Path | list[Path], cfg: PipelineConfig, out: Path, *, finger: str | None = None
+) -> CommandResult:
+    """Identify the finger from free closings (fitted jointly) and write ``out``, a pipeline.
+
+    Parameters
+    ----------
+    logs : Path or list of Path
+        Motor logs (any ingestible format) of closings without contact, each best with a hold
+        and an opening. Fitted jointly: one finger, one friction per direction, a current
+        offset per log.
+    cfg : PipelineConfig
+        The pipeline to start from (nominal values; comments are copied).
+    out : Path
+        The pipeline file to write (never the input pipeline).
+    finger : str, optional
+        The finger to use in multi-finger logs.
+
+    Raises
+    ------
+    UsageError
+        ``out`` is the input pipeline, or a multi-finger log without ``finger``.
+    InputError
+        A log that cannot be read, a finger that does not move, a closing that touches
+        something, or an unphysical fit (one line each).
+    """
+    paths = [Path(logs)] if isinstance(logs, str | Path) else [Path(p) for p in logs]
+    out = Path(out)
+    if out.resolve() == Path(cfg.source).resolve():
+        raise UsageError(f"{out}: would overwrite the input pipeline; choose another --out")
+    spec = FreeFingerSpec.from_config(cfg)
+    prepared, fingers = [], []
+    for path in paths:
+        name, df = _finger_table(path, cfg, finger)
+        fingers.append(name)
+        prepared.append(prepare_log(f"{path} [{name}]", df, cfg))
+    ident = identify(prepared, spec)
+    write_calibrated_pipeline(cfg, ident, out)
+    summary: dict[str, Any] = {
+        "logs": [str(p) for p in paths],
+        "log": str(paths[0]),
+        "finger": fingers[0],
+        "out": str(out),
+        "mode": ident.mode,
+        "convention": ident.convention,
+        "efficiency": ident.efficiency.value,
+        "efficiency_sd": ident.efficiency.sd,
+        "friction_current_a": ident.friction_closing_a.value,
+        "friction_current_sd_a": ident.friction_closing_a.sd,
+        "values": {
+            "efficiency": ident.efficiency.as_dict(),
+            "friction_current_a": ident.friction_closing_a.as_dict(),
+            "friction_current_opening_a": ident.friction_opening_a.as_dict(),
+            "lag_time_constant_s": ident.tau_s.as_dict(),
+            "stiffness_nmm_per_rad": {n: v.as_dict() for n, v in ident.stiffness.items()},
+            "preload_rad": {n: v.as_dict() for n, v in ident.preload.items()},
+        },
+        "undetermined": list(ident.undetermined),
+        "current_offset_a": list(ident.current_offset_a),
+        "residual_rms_nmm": ident.residual_rms_nmm,
+        "sd_inflation": ident.sd_inflation,
+        "n_samples": ident.n_samples,
+        "phases": list(ident.phases),
+    }
+    return CommandResult(0, summary, _text_summary(ident, cfg, out))
