@@ -123,3 +123,57 @@ def test_calibrate_will_not_overwrite_its_pipeline(tmp_path):
         ],
     )
     assert r.exit_code == 2
+
+
+def test_calibrate_two_logs_writes_a_pipeline_every_stage_accepts(tmp_path):
+    from tests.estimate.calib_sim import Truth, simulate_free
+
+    truth = Truth(tau=0.08, i_fc=0.030, i_fo=0.020, k_scale={"MCP": 0.9, "PIP": 1.1},
+                  th0_scale={"MCP": 1.1, "DIP": 0.9})  # fmt: skip
+    logs = [
+        simulate_free(tmp_path / "a.csv", truth, seed=1),
+        simulate_free(tmp_path / "b.csv", truth, seed=2, drive="servo"),
+    ]
+    out = tmp_path / "cal.toml"
+    r = CliRunner().invoke(app, ["calibrate", *map(str, logs), "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    assert s["mode"] == "joints" and s["undetermined"] == []
+    assert s["values"]["lag_time_constant_s"]["value"] == pytest.approx(0.08, abs=0.01)
+    cal = load_pipeline(out)
+    assert cal.finger.lag_time_constant_s == pytest.approx(0.08, abs=0.01)
+    assert cal.actuator.friction_current_opening_a == pytest.approx(0.020, abs=0.002)
+    assert cal.finger.joints[0].stiffness_nmm_per_rad == pytest.approx(11.52, rel=0.1)
+    text = out.read_text()
+    assert "three-stage planetary" in text and "Convention: flexure stiffness" in text
+    for cmd in (
+        ["ingest", str(tmp_path / "a.csv"), "--out", str(tmp_path / "ing")],
+        ["estimate", str(tmp_path / "ing"), "--out", str(tmp_path / "est")],
+        ["run", str(logs[1]), "--out", str(tmp_path / "run")],
+    ):
+        r = CliRunner().invoke(app, [*cmd, "--pipeline", str(out)])
+        assert r.exit_code == 0, (cmd, r.output)
+
+
+def test_calibrate_text_says_what_is_not_determined(tmp_path):
+    r = CliRunner().invoke(
+        app,
+        [
+            "calibrate",
+            str(SAMPLES / "logs" / "closing_006.mcap"),
+            "--out",
+            str(tmp_path / "c.toml"),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert "not determined: opening friction" in r.output
+    assert "±" in r.output
+
+
+def test_calibrate_refuses_a_finger_that_does_not_move(tmp_path):
+    from tests.estimate.calib_sim import Truth, simulate_free
+
+    log = simulate_free(tmp_path / "still.csv", Truth(), peak=0.5, rate=0.5, hold=0.5)
+    r = CliRunner().invoke(app, ["calibrate", str(log), "--out", str(tmp_path / "c.toml")])
+    assert r.exit_code == 1
+    assert "does not move" in r.output and "Traceback" not in r.output

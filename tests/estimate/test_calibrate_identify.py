@@ -1,0 +1,158 @@
+"""`calibrate` recovers a known finger from simulated free closings, within its SDs.
+
+The logs come from tests/estimate/calib_sim.py (per-joint Kelvin–Voigt lag stepped exactly,
+independent of softcontact.sim), are read by the real ingest and identified by
+softcontact.estimate.identify. Every determined value must lie within 3 SD of the truth and
+within an absolute tolerance; undetermined ones must be flagged and left at nominal.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softcontact.errors import InputError
+from softcontact.estimate.identify import FreeFingerSpec, identify, prepare_log
+from softcontact.ingest import load_log
+from tests.estimate.calib_sim import CFG, ELASTIC, NAMES, Truth, simulate_free
+
+SPEC = FreeFingerSpec.from_config(CFG)
+SPRINGS = {"k_scale": {"MCP": 0.9, "PIP": 1.1}, "th0_scale": {"MCP": 1.1, "DIP": 0.9}}
+CASES = {
+    "nominal": (Truth(), {}),
+    "springs": (Truth(**SPRINGS), {}),
+    "eta": (Truth(eta=0.77), {}),
+    "friction": (Truth(i_fc=0.030, i_fo=0.018), {}),
+    "tau0": (Truth(tau=0.0), {}),
+    "tau08": (Truth(tau=0.08), {}),
+    "tau2": (Truth(tau=0.2, **SPRINGS), {}),
+    "servo": (Truth(tau=0.08), {"drive": "servo"}),
+    "closing_only": (Truth(tau=0.08), {"opening": False}),
+}
+TOL = {"eta": 0.02, "i_f": 0.002, "tau": 0.01, "k_rel": 0.12, "th0_rel": 0.12}
+
+
+def _log(tmp: Path, name: str, truth: Truth, seed: int = 1, **kw):
+    path = simulate_free(tmp / f"{name}.csv", truth, seed=seed, **kw)
+    return prepare_log(name, load_log(path, CFG)["index"], CFG)
+
+
+@functools.cache
+def _identified(name: str, tmp: Path):
+    truth, kw = CASES[name]
+    return identify([_log(tmp, name, truth, **kw)], SPEC), truth
+
+
+@pytest.fixture(scope="module")
+def tmp(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("calib")
+
+
+def assert_recovered(v, true: float, tol: float) -> None:
+    assert v.determined, v
+    err = v.value - true
+    assert abs(err) <= 3.0 * v.sd, f"{v.value} vs {true}: {err / v.sd:+.1f} SD"
+    assert abs(err) <= tol, f"{v.value} vs {true}"
+
+
+def assert_finger(ident, truth: Truth, *, joints: bool) -> None:
+    assert_recovered(ident.efficiency, truth.eta, TOL["eta"])
+    assert_recovered(ident.friction_closing_a, truth.i_fc, TOL["i_f"])
+    k, th0 = truth.k(), truth.th0()
+    for n, j in zip(NAMES, ELASTIC, strict=True):
+        assert_recovered(ident.stiffness[n], k[j], TOL["k_rel"] * k[j])
+        assert_recovered(ident.preload[n], th0[j], TOL["th0_rel"] * th0[j])
+    assert ident.mode == ("joints" if joints else "common")
+
+
+def test_nominal_finger_common_scale_only(tmp):
+    ident, truth = _identified("nominal", tmp)
+    assert_finger(ident, truth, joints=False)
+    assert_recovered(ident.friction_opening_a, truth.i_fo, TOL["i_f"])
+    assert_recovered(ident.tau_s, 0.0, TOL["tau"])
+    assert any("breakpoints too close" in u for u in ident.undetermined)
+
+
+def test_springs_and_preloads_off_nominal_are_fitted_per_joint(tmp):
+    ident, truth = _identified("springs", tmp)
+    assert_finger(ident, truth, joints=True)
+    assert not ident.undetermined
+
+
+def test_efficiency_off_by_ten_percent(tmp):
+    ident, truth = _identified("eta", tmp)
+    assert_finger(ident, truth, joints=False)
+    assert ident.efficiency.value == pytest.approx(0.77, abs=0.005)
+
+
+def test_friction_differs_by_direction(tmp):
+    ident, truth = _identified("friction", tmp)
+    assert_finger(ident, truth, joints=False)
+    assert_recovered(ident.friction_opening_a, 0.018, TOL["i_f"])
+    diff = ident.friction_closing_a.value - ident.friction_opening_a.value
+    assert diff > 5 * np.hypot(ident.friction_closing_a.sd, ident.friction_opening_a.sd)
+
+
+@pytest.mark.parametrize("name", ["tau0", "tau08", "tau2", "servo"])
+def test_lag_time_constant(tmp, name):
+    ident, truth = _identified(name, tmp)
+    assert_finger(ident, truth, joints=name == "tau2")
+    assert_recovered(ident.tau_s, truth.tau, TOL["tau"])
+    assert_recovered(ident.friction_opening_a, truth.i_fo, TOL["i_f"])
+
+
+def test_closing_only_leaves_the_opening_friction_at_nominal(tmp):
+    ident, truth = _identified("closing_only", tmp)
+    assert_finger(ident, truth, joints=False)
+    v = ident.friction_opening_a
+    assert not v.determined and v.value == CFG.actuator.opening_friction_current_a
+    assert any("no log opens" in u for u in ident.undetermined)
+
+
+def test_closing_without_hold_or_opening_leaves_the_lag_at_nominal(tmp):
+    """A constant-speed closing only: the lag only shifts the curve, like friction and
+    preload do, so τ cannot be told apart."""
+    truth = Truth(tau=0.08)
+    log = _log(tmp, "servo_short", truth, drive="servo", hold=0.0, opening=False)
+    ident = identify([log], SPEC)
+    assert not ident.tau_s.determined
+    assert ident.tau_s.value == CFG.finger.lag_time_constant_s
+    assert any("lag τ: not determined" in u for u in ident.undetermined)
+
+
+def test_two_logs_are_fitted_jointly(tmp):
+    truth = Truth(tau=0.08, eta=0.65, **SPRINGS)
+    logs = [
+        _log(tmp, "joint_ramp", truth, seed=3),
+        _log(tmp, "joint_servo", truth, seed=4, drive="servo", speed=0.6),
+    ]
+    ident = identify(logs, SPEC)
+    assert_finger(ident, truth, joints=True)
+    assert_recovered(ident.tau_s, 0.08, TOL["tau"])
+    assert len(ident.current_offset_a) == 2
+    single = identify(logs[:1], SPEC)
+    assert ident.efficiency.sd < single.efficiency.sd
+
+
+def test_a_closing_that_touches_something_is_refused(tmp):
+    log = _log(tmp, "contact", Truth(), contact_at=16.0)
+    with pytest.raises(InputError, match=r"touches something near T_a ≈ 1[56]"):
+        identify([log], SPEC)
+
+
+def test_a_finger_that_does_not_move_is_refused(tmp):
+    path = simulate_free(tmp / "still.csv", Truth(), peak=0.5, rate=0.5, hold=0.5)
+    with pytest.raises(InputError, match="does not move"):
+        prepare_log("still", load_log(path, CFG)["index"], CFG)
+
+
+def test_one_log_is_fast(tmp):
+    import time
+
+    log = _log(tmp, "timing", Truth(tau=0.08, **SPRINGS))
+    t0 = time.perf_counter()
+    identify([log], SPEC)
+    assert time.perf_counter() - t0 < 3.0
