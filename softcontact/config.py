@@ -219,6 +219,8 @@ class EstimateConfig:
     model_rel_uncertainty: float = _nonneg(default=0.04)
     #: DIP fraction boundary between position A and B (formats.md: 0.6).
     dip_ab_boundary: float = _frac(default=0.6)
+    #: DIP position (A/B) posterior below this: status ambiguous (the A/B call is still made).
+    min_dip_confidence: float = _frac(default=0.65)
     #: Finger–object friction coefficients μ that K_c is classified under, with equal prior
     #: (docs/model.md §9): at each μ the contact sticks where its friction ratio allows and
     #: slips on the friction-cone edge elsewhere. ``[0.0]`` is the paper's frictionless

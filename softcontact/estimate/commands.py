@@ -27,7 +27,6 @@ from softcontact.errors import InputError
 from softcontact.estimate.detect import EstimatorContext, FingerEstimate, estimate_finger
 from softcontact.io.atomic import MANIFEST, check_output_dir, clean_stale, staged_dir
 from softcontact.io.partitions import read_partition, write_partition
-from softcontact.model import FingerModel
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult
 from softcontact.schema import CONTACTS, SAMPLES, TRACES
@@ -38,13 +37,7 @@ KIND = "softcontact estimate"
 
 
 def _context(cfg: PipelineConfig) -> EstimatorContext:
-    return EstimatorContext.build(
-        FingerModel.from_config(cfg.finger),
-        cfg.actuator,
-        cfg.estimate,
-        rest_velocity_rad_s=cfg.ingest.rest_velocity_rad_s,
-        lag_s=cfg.finger.lag_time_constant_s,
-    )
+    return EstimatorContext.from_pipeline(cfg)
 
 
 def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEstimate:

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softcontact.config import ActuatorConfig, EstimateConfig
+from softcontact.config import ActuatorConfig, EstimateConfig, PipelineConfig
 from softcontact.estimate.classify import KcTable, classify_kc
 from softcontact.estimate.fitting import hinge_scan, kink_fit, line_fit
 from softcontact.model import (
@@ -95,6 +95,17 @@ class EstimatorContext:
     #: Breakpoints of the free curve θ_a(T_a) (piecewise linear), extended to 100 N·mm.
     free_ta_nmm: FloatArray
     free_theta_rad: FloatArray
+
+    @classmethod
+    def from_pipeline(cls, cfg: PipelineConfig) -> EstimatorContext:
+        """The context of a pipeline: its finger (and lag), actuator and estimate settings."""
+        return cls.build(
+            FingerModel.from_config(cfg.finger),
+            cfg.actuator,
+            cfg.estimate,
+            rest_velocity_rad_s=cfg.ingest.rest_velocity_rad_s,
+            lag_s=cfg.finger.lag_time_constant_s,
+        )
 
     @classmethod
     def build(
@@ -508,9 +519,7 @@ def _classify_into(
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
         grid=ctx.kc_table.at(ta_lookup),
-        friction_hypotheses=ctx.kc_table.at_friction(ta_lookup)
-        if ctx.kc_table.friction_coefficients
-        else None,
+        **_hypotheses(ctx, ta_lookup),
     )
     est.phalanx = cls.phalanx
     est.link = cls.link
@@ -536,6 +545,9 @@ def _classify_into(
         est.message = "K_c fits several phalanges: " + ", ".join(
             f"{p} {v:.2f}" for p, v in cls.probabilities.items() if v > 0.01
         )
+    elif cls.p_dip_a is not None and max(cls.p_dip_a, 1.0 - cls.p_dip_a) < cfg.min_dip_confidence:
+        est.status = "ambiguous"
+        est.message = f"DIP position: p(A) = {cls.p_dip_a:.2f}, p(B) = {1.0 - cls.p_dip_a:.2f}"
     # Contact force (Eq. 12) at the end of the K_c window: f = J⁻ᵀτ with the torque
     # imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised equilibrium after first contact.
     c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
@@ -543,6 +555,14 @@ def _classify_into(
         model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
     )
     est.contact_force_n = float(df_dta * d_ta_nmm)
+
+
+def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:
+    """The contact hypotheses K_c is weighed under: the tabulated friction coefficients, or
+    the frictionless contact alone."""
+    if ctx.kc_table.friction_coefficients:
+        return {"friction_hypotheses": ctx.kc_table.at_friction(ta_nmm)}
+    return {"modes": ("sliding",)}
 
 
 def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) -> dict[str, Any]:

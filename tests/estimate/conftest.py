@@ -128,6 +128,19 @@ def ctx():
     return EstimatorContext.build(FingerModel.from_config(CFG.finger), CFG.actuator, CFG.estimate)
 
 
+@pytest.fixture(scope="session")
+def frictionless_ctx():
+    """The estimator weighing only the paper's frictionless contact (the closings these
+    tests build are frictionless: the known answer is then exact)."""
+    import dataclasses
+
+    from softcontact.estimate import EstimatorContext
+    from softcontact.model import FingerModel
+
+    settings = dataclasses.replace(CFG.estimate, friction_coefficients=(0.0,))
+    return EstimatorContext.build(FingerModel.from_config(CFG.finger), CFG.actuator, settings)
+
+
 def run(ctx, c: Closing):
     from softcontact.estimate import estimate_finger
 

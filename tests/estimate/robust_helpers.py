@@ -53,7 +53,7 @@ TA_LIMIT_NOMINAL = (ACT.current_limit_a - ACT.friction_current_a) * GAIN_NOMINAL
 @cache
 def context(cfg: PipelineConfig = CFG) -> EstimatorContext:
     """The estimator's context for a pipeline (cached)."""
-    return EstimatorContext.build(FingerModel.from_config(cfg.finger), cfg.actuator, cfg.estimate)
+    return EstimatorContext.from_pipeline(cfg)
 
 
 def estimate(

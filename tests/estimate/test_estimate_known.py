@@ -22,9 +22,16 @@ PHALANX = {1: "MCP", 2: "MCP", 3: "MCP", 4: "MCP", 5: "PIP", 6: "PIP", 7: "DIP"}
         (7, 0.8, 19.0),
     ],
 )
-def test_each_phalanx_is_named(ctx, drive, link, frac, tc):
+def test_each_phalanx_is_named(frictionless_ctx, ctx, drive, link, frac, tc):
+    """Known answers under the frictionless hypothesis the closings were made with; under
+    the default friction prior (μ unknown in 0–0.6) the phalanx is still right and the DIP
+    position right or flagged ambiguous, never a confident wrong call."""
     c = make_closing(link, frac, tc, drive=drive, seed=link * 7 + int(tc))
-    e = run(ctx, c)
+    prior = run(ctx, c)
+    assert prior.phalanx == PHALANX[link]
+    if link == 7 and prior.dip_position != ("A" if frac < 0.6 else "B"):
+        assert prior.status == "ambiguous"
+    e = run(frictionless_ctx, c)
     assert e.contact_detected
     assert e.phalanx == PHALANX[link]
     assert e.kc_measured_nmm_per_rad == pytest.approx(c.kc, rel=0.12)

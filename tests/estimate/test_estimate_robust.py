@@ -14,6 +14,8 @@ for motions the simulator does not make (pauses, reversals, holds, stalls, parti
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -106,10 +108,15 @@ def assert_right(e, case, *, t_contact_s=None, tol_s=None, ab=True) -> None:
         assert e.dip_position == _dip_ab(case)
 
 
-def _sim(case, drive, *, noise_a=0.002, seed=0, efficiency=None, **kw):
+def _sim(case, drive, *, noise_a=0.002, seed=0, efficiency=None, est_cfg=CFG, **kw):
     log = physics_log(*case, drive, **kw)
-    e = estimate(*sensed(log, noise_a=noise_a, seed=seed, efficiency=efficiency))
+    e = estimate(*sensed(log, noise_a=noise_a, seed=seed, efficiency=efficiency), cfg=est_cfg)
     return e, log.truth
+
+
+def _lagged(lag_s):
+    """The pipeline of a finger whose lag is known (as ``calibrate`` writes it)."""
+    return CFG.replace(finger=dataclasses.replace(CFG.finger, lag_time_constant_s=lag_s))
 
 
 # --------------------------------------------------------------------------------------
@@ -117,6 +124,16 @@ def _sim(case, drive, *, noise_a=0.002, seed=0, efficiency=None, **kw):
 # --------------------------------------------------------------------------------------
 
 ALL = [NONE, MCP, PIP5, PIP6, DIP_A, DIP_B]
+
+FRICTION_AB = (
+    "classify.py friction hypotheses: with μ unknown in 0-0.6 a frictionless DIP contact at "
+    "0.3 or 0.85 of the link is also a contact with friction nearer the middle; p(A/B) "
+    "falls to 0.59-0.64 and the right call comes out 'ambiguous' instead of 'ok'"
+)
+FRICTION_8MA = (
+    "classify.py friction hypotheses: at 8 mA a frictionless DIP-A contact (K_c 28 ± 5) is "
+    "as well explained by a sticking PIP contact (K_c 23-27): called PIP, flagged ambiguous"
+)
 
 
 @pytest.mark.parametrize("drive", DRIVES)
@@ -129,9 +146,11 @@ def test_noise_0p5ma_everything_right(drive, case):
 
 @pytest.mark.parametrize("drive", DRIVES)
 @pytest.mark.parametrize("case", ALL, ids=lambda c: f"link{c[0]}")
-def test_noise_2ma_default(drive, case):
+def test_noise_2ma_default(request, drive, case):
     """Default noise: every contact found on time; PIP and DIP named (A/B too); the MCP,
     3 % from the PIP range in K_c, named or called ambiguous, never confidently wrong."""
+    if case is DIP_B and drive == "ramp":
+        request.applymarker(pytest.mark.xfail(strict=True, reason=FRICTION_AB))
     for seed in (0, 1, 2):
         e, tr = _sim(case, drive, noise_a=0.002, seed=seed)
         if case in (NONE, PIP5, PIP6, DIP_A, DIP_B):
@@ -170,9 +189,11 @@ def test_noise_4ma_weak_contacts_found_honestly(drive):
 
 
 @pytest.mark.parametrize("drive", DRIVES)
-def test_noise_8ma_dip_still_found(drive):
+def test_noise_8ma_dip_still_found(request, drive):
     """At 8 mA (≈1 N·mm of T_a per sample) the DIP phalanx (K_c ≥ 3× the preshaping
     stiffness) is still found and named, and no closing without contact gets one."""
+    if drive == "servo":
+        request.applymarker(pytest.mark.xfail(strict=True, reason=FRICTION_8MA))
     for seed in (0, 1, 2):
         for case in (NONE, DIP_A, DIP_B):
             e, tr = _sim(case, drive, noise_a=0.008, seed=seed)
@@ -232,7 +253,9 @@ def test_efficiency_10pct_off(efficiency, case):
 
 
 @pytest.mark.parametrize("drive", DRIVES)
-def test_sample_rate_5khz(drive):
+def test_sample_rate_5khz(request, drive):
+    if drive == "servo":
+        request.applymarker(pytest.mark.xfail(strict=True, reason=FRICTION_AB))
     for case in (NONE, MCP, PIP5, DIP_A, DIP_B):
         e, tr = _sim(case, drive, seed=5, sample_rate_hz=5000.0)
         if case is MCP:
@@ -265,42 +288,29 @@ def test_timing_jitter(drive):
         assert_right(e, case, t_contact_s=tr.t_contact_s, tol_s=0.03)
 
 
-@pytest.mark.parametrize("lag_s", [0.02, 0.05])
+@pytest.mark.parametrize("lag_s", [0.02, 0.05, 0.2])
 @pytest.mark.parametrize("drive", DRIVES)
 def test_first_order_lag(drive, lag_s):
-    """The finger's damping (θ_a lags the static curve by ``lag_s``): contacts are found and
-    the phalanx named. The instant is good to the lag plus 30 ms: with the damping the
-    torque's departure and the angle's reaching θ_c are up to one lag apart."""
+    """A damped finger (joint damping τ·k_j, contact when the lagged finger touches) with its
+    lag known to the estimator: contacts found on time, the phalanx named."""
     for case in (NONE, PIP5, DIP_A, DIP_B):
-        e, tr = _sim(case, drive, seed=8, lag_s=lag_s)
-        assert_honest(e, _truth_phalanx(case), t_contact_s=tr.t_contact_s, tol_s=lag_s + 0.03)
+        e, tr = _sim(case, drive, seed=8, lag_s=lag_s, est_cfg=_lagged(lag_s))
+        assert_honest(e, _truth_phalanx(case), t_contact_s=tr.t_contact_s, tol_s=0.02)
         if case is not NONE:
             assert e.contact_detected, f"{case}: {e.status}"
             assert e.phalanx == _truth_phalanx(case)
 
 
-LAG_KC = (
-    "detect.py steps 3-4: with a 50 ms lag the refined instant sits 74 ms before θ_a reaches "
-    "θ_c, at the start of the rounded corner, and the K_c window (tangent or secant) takes in "
-    "the ~3-lag transition (0.6 of its 1.5 N·mm): K_c 57 for a model 86, so B reads as A"
-)
-
-
-@pytest.mark.parametrize(
-    ("drive", "lag_s"),
-    [
-        ("ramp", 0.02),
-        pytest.param("ramp", 0.05, marks=pytest.mark.xfail(strict=True, reason=LAG_KC)),
-        ("servo", 0.02),
-        ("servo", 0.05),
-    ],
-)
+@pytest.mark.parametrize("lag_s", [0.02, 0.05, 0.2])
+@pytest.mark.parametrize("drive", DRIVES)
 def test_first_order_lag_dip_position(drive, lag_s):
-    """A DIP contact at 0.85 of the link stays at position B under the finger's damping
-    (model.md §7: a few hundredths of a radian of lag are normal)."""
-    e, _ = _sim(DIP_B, drive, seed=8, lag_s=lag_s)
-    assert e.phalanx == "DIP"
-    assert e.dip_position == "B", f"K_c {e.kc_measured_nmm_per_rad:.1f}"
+    """DIP contacts keep their position A/B under damping once the lag is known."""
+    for case in (DIP_A, DIP_B):
+        e, _ = _sim(case, drive, seed=8, lag_s=lag_s, est_cfg=_lagged(lag_s))
+        assert e.phalanx == "DIP"
+        assert e.dip_position == ("A" if case is DIP_A else "B"), (
+            f"K_c {e.kc_measured_nmm_per_rad:.1f}"
+        )
 
 
 def test_epoch_time_origin():

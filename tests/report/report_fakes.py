@@ -144,6 +144,8 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
             "p_mcp": None,
             "p_pip": None,
             "p_dip": None,
+            "contact_mode": "sliding" if detected else None,
+            "p_sticking": 0.0 if detected else None,
             "contact_force_n": None,
             "gain_correction": 1.0 if kc is not None else None,
             "message": "",
