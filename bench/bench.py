@@ -1,9 +1,9 @@
 """`make bench`: every speed and accuracy figure of softcontact, printed in one run.
 
 1. ingest throughput and peak memory against pyarrow's and mcap's bare readers
-   (bench/bench_ingest.py, issue 4);
-2. estimator accuracy on simulated corpora, the noise and efficiency sweeps, and the
-   estimation time of one log (bench/bench_estimate.py, issue 5).
+   (bench/bench_ingest.py);
+2. estimator accuracy on simulated real-finger effects, before and after calibrate, and the
+   estimation time of one log (bench/bench_estimate.py).
 
     python bench/bench.py [--quick]
 """

@@ -1,17 +1,18 @@
-"""Accuracy and speed benchmark of the estimator (issue 5, item 6). Run by `make bench`.
+"""Accuracy and speed benchmark of the estimator on real-finger effects. Run by `make bench`.
 
-Everything goes through the real pipeline: `simulate` writes logs in every format, `ingest`
-reads them back from disk, `estimate` runs, and the report's own metric functions score the
-estimates against the labels and the simulator's truth. Figures printed:
+Everything goes through the real pipeline: `simulate` writes logs in every format with one
+effect switched on (or all of them), `ingest` reads them back from disk, `estimate` runs,
+and the report's own metric functions score the estimates against the labels and the
+simulator's truth. Each effect is scored twice, as a user meets it:
 
-1. the default corpus (200 logs, default noise): contact detection, false alarms on
-   no-contact closings, phalanx and DIP A/B accuracy, median |contact-time error|, K_c MAE
-   and SD against the model per phalanx and along the DIP;
-2. the same figures for current noise 0.5, 1, 2, 4 and 8 mA;
-3. a 10 % efficiency error (the finger's gearhead 10 % better or worse than the pipeline
-   says) estimated raw, with the estimator's self-calibration, and after
-   `softcontact calibrate` on one free closing of that finger;
-4. the compute time of estimating one ~6 s, 1 kHz log.
+- **before**: estimated with the shipped nominal pipeline;
+- **after**: `calibrate` on one free closing (with its opening) of that corpus's finger,
+  then estimated with the pipeline file it writes.
+
+Rows: the nominal corpus; finger lag 20 / 80 / 200 ms; current noise 2 / 5 / 8 mA;
+finger-object friction μ 0 / 0.3 / 0.6; friction current ±50 % from log to log; springs
+and preloads ±10 % off nominal; all effects at once. Then the compute time of estimating
+one ~6 s, 1 kHz log.
 
     python bench/bench_estimate.py [--quick]
 """
@@ -19,7 +20,6 @@ estimates against the labels and the simulator's truth. Figures printed:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import tempfile
 import time
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from softcontact.config import PipelineConfig, load_pipeline  # noqa: E402
-from softcontact.estimate.calibrate import fit_calibration, write_calibrated_pipeline  # noqa: E402
+from softcontact.estimate.calibrate import run_calibrate  # noqa: E402
 from softcontact.estimate.commands import run_estimate  # noqa: E402
 from softcontact.ingest.commands import run_ingest  # noqa: E402
 from softcontact.model import FingerModel  # noqa: E402
@@ -40,28 +40,6 @@ from softcontact.progress import NULL  # noqa: E402
 from softcontact.report import inputs, metrics  # noqa: E402
 from softcontact.signal.actuation import actuation_arrays  # noqa: E402
 from softcontact.sim.commands import run_simulate, simulate_closing  # noqa: E402
-
-TARGETS = {
-    "detection": (">=", 0.99),
-    "false_alarms": ("==", 0),
-    "phalanx": (">=", 0.95),
-    "dip_ab": (">=", 0.95),
-    "median_dt_ms": ("<=", 10.0),
-}
-
-
-def _with_efficiency(cfg: PipelineConfig, eta: float) -> PipelineConfig:
-    return cfg.replace(actuator=dataclasses.replace(cfg.actuator, efficiency=eta))
-
-
-def _with_lag(cfg: PipelineConfig, lag_s: float) -> PipelineConfig:
-    return cfg.replace(simulate=dataclasses.replace(cfg.simulate, lag_s=lag_s))
-
-
-def _simulate(args: tuple[PipelineConfig, Path, int, int, float | None]) -> Path:
-    cfg, out, n, seed, noise_ma = args
-    run_simulate(cfg, out, n=n, seed=seed, fmt="mixed", noise_ma=noise_ma, fingers=1)
-    return out
 
 
 def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
@@ -108,23 +86,17 @@ def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
     }
 
 
-def _calibrated(cfg_true: PipelineConfig, cfg: PipelineConfig, work: Path) -> PipelineConfig:
-    """`softcontact calibrate`'s fit on one free closing of the mis-specified finger."""
-    log = simulate_closing(cfg_true, link=None, drive="servo", seed=99)
-    a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)
-    act = cfg.actuator
-    fit = fit_calibration(
-        log.current_a,
-        a["theta_a_rad"],
-        a["direction"],
-        model=FingerModel.from_config(cfg.finger),
-        gear_ratio=act.gear_ratio,
-        torque_constant_mnm_per_a=act.torque_constant_mnm_per_a,
-        spool_radius_mm=act.spool_radius_mm,
-    )
+def _calibrated(corpus: Path, cfg: PipelineConfig, work: Path) -> tuple[PipelineConfig, str]:
+    """`softcontact calibrate` on the corpus's first free closing; the pipeline it writes."""
     out = work / "calibrated.toml"
-    write_calibrated_pipeline(cfg, fit, out)
-    return load_pipeline(out)
+    res = run_calibrate([corpus / "calibration" / "free_000.csv"], cfg, out)
+    if res.exit_code != 0:
+        return cfg, f"calibrate failed: {res.text.strip().splitlines()[-1]}"
+    cal = load_pipeline(out)
+    return cal, (
+        f"eta {cal.actuator.efficiency:.3f}, i_f {cal.actuator.friction_current_a * 1e3:.1f} mA, "
+        f"lag {cal.finger.lag_time_constant_s * 1e3:.0f} ms"
+    )
 
 
 def _i(x: float) -> int:
@@ -132,21 +104,74 @@ def _i(x: float) -> int:
 
 
 def _row(label: str, r: dict[str, float]) -> str:
-    kc = " ".join(
-        f"{r[f'kc_{p}_mae']:>5.2f}/{r[f'kc_{p}_sd']:<5.2f}" for p in ("mcp", "pip", "dip")
-    )
     return (
-        f"{label:<28} {int(r['n']):>4} {r['detection']:>6.1%} "
-        f"{_i(r['false_alarms']):>3}/{_i(r['no_contact_n']):<3} {r['phalanx']:>6.1%} "
-        f"{r['dip_ab']:>6.1%} {r['median_dt_ms']:>6.1f} "
-        f"{kc} {r['kc_rel_mae']:>5.1%} {_i(r['ambiguous']):>4}"
+        f"{label:<34} {int(r['n']):>4} {r['detection']:>7.1%} "
+        f"{_i(r['false_alarms']):>3}/{_i(r['no_contact_n']):<3} {r['phalanx']:>7.1%} "
+        f"{r['dip_ab']:>7.1%} {r['median_dt_ms']:>7.1f} {r['kc_all_mae']:>8.2f} "
+        f"{r['kc_rel_mae']:>6.1%} {_i(r['ambiguous']):>5}"
     )
 
 
 HEADER = (
-    f"{'corpus':<28} {'n':>4} {'detect':>6} {'FA':>7} {'phalanx':>6} {'DIP AB':>6} "
-    f"{'|dt|ms':>6} {'K_c MCP MAE/SD':>11} {'PIP':>11} {'DIP':>11} {'relMAE':>6} {'ambig':>5}"
+    f"{'corpus':<34} {'n':>4} {'detect':>7} {'FA':>7} {'phalanx':>7} {'DIP A/B':>7} "
+    f"{'|dt| ms':>7} {'K_c MAE':>8} {'rel':>6} {'ambig':>5}"
 )
+
+#: (label, simulate effects, noise mA); every corpus also writes one free closing.
+_NOMINAL_NOISE_MA = 2.0
+EFFECTS: list[tuple[str, dict[str, float], float]] = [
+    ("nominal", {}, _NOMINAL_NOISE_MA),
+    ("lag 20 ms", {"lag_s": 0.02}, _NOMINAL_NOISE_MA),
+    ("lag 80 ms", {"lag_s": 0.08}, _NOMINAL_NOISE_MA),
+    ("lag 200 ms", {"lag_s": 0.2}, _NOMINAL_NOISE_MA),
+    ("noise 2 mA", {}, 2.0),
+    ("noise 5 mA", {}, 5.0),
+    ("noise 8 mA", {}, 8.0),
+    ("friction mu 0", {"contact_friction": 0.0}, _NOMINAL_NOISE_MA),
+    ("friction mu 0.3", {"contact_friction": 0.3}, _NOMINAL_NOISE_MA),
+    ("friction mu 0.6", {"contact_friction": 0.6}, _NOMINAL_NOISE_MA),
+    ("friction current +-50 %", {"friction_spread": 0.5}, _NOMINAL_NOISE_MA),
+    ("finger +-10 %", {"finger_spread": 0.1}, _NOMINAL_NOISE_MA),
+    (
+        "all: lag 80, 5 mA, mu 0.3, +-50 %, +-10 %",
+        {"lag_s": 0.08, "contact_friction": 0.3, "friction_spread": 0.5, "finger_spread": 0.1},
+        5.0,
+    ),
+]
+
+#: Targets of the real-finger effects, after calibration (all effects: phalanx, DIP only).
+EACH_TARGETS = {"detection": 0.99, "phalanx": 0.97, "dip_ab": 0.95}
+ALL_TARGETS = {"phalanx": 0.95, "dip_ab": 0.90}
+
+
+def _simulate(args: tuple[PipelineConfig, Path, int, int, float, dict[str, float]]) -> Path:
+    cfg, out, n, seed, noise_ma, effects = args
+    run_simulate(
+        cfg,
+        out,
+        n=n,
+        seed=seed,
+        fmt="mixed",
+        noise_ma=noise_ma,
+        fingers=1,
+        calibration_logs=1,
+        **effects,
+    )
+    return out
+
+
+def _verdict(label: str, r: dict[str, float]) -> str:
+    if label == "nominal":
+        ok = r["detection"] == 1 and r["phalanx"] == 1 and r["dip_ab"] == 1
+        return "100 % on every call: " + ("met" if ok else "MISSED")
+    targets = ALL_TARGETS if label.startswith("all") else EACH_TARGETS
+    missed = [k for k, v in targets.items() if not r[k] >= v]
+    if not label.startswith("all"):
+        if r["false_alarms"] != 0:
+            missed.append("false_alarms")
+        if not r["median_dt_ms"] <= 10.0:
+            missed.append("median_dt")
+    return "targets met" if not missed else "MISSED: " + ", ".join(missed)
 
 
 def _speed(cfg: PipelineConfig) -> tuple[float, int]:
@@ -170,64 +195,32 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small corpora (a smoke run)")
     opts = ap.parse_args(argv)
-    n_main, n_sweep = (40, 20) if opts.quick else (200, 60)
+    n = 16 if opts.quick else 48
     cfg = load_pipeline()
-    noises = [0.5, 1.0, 2.0, 4.0, 8.0]
-    etas = [0.77, 0.63]
-    lags = [0.03, 0.06]  # model.md §7: damping lags θ_a a few hundredths of a rad at 0.5 rad/s
-    print("== estimator accuracy (simulate -> files -> ingest -> estimate -> report metrics)")
+    print("== estimator on real-finger effects (simulate -> files -> ingest -> estimate -> report)")
     with tempfile.TemporaryDirectory(prefix="softcontact-bench-") as tmp:
         work = Path(tmp)
-        jobs = [(cfg, work / "main", n_main, 2026, None)]
-        jobs += [(cfg, work / f"noise{x}", n_sweep, 300 + k, x) for k, x in enumerate(noises)]
-        jobs += [
-            (_with_efficiency(cfg, e), work / f"eta{e}", n_sweep, 400 + k, None)
-            for k, e in enumerate(etas)
-        ]
-        jobs += [
-            (_with_lag(cfg, lag), work / f"lag{lag}", n_sweep, 500 + k, None)
-            for k, lag in enumerate(lags)
+        jobs = [
+            (cfg, work / f"c{k}", 2 * n if label == "nominal" else n, 900 + k, noise, eff)
+            for k, (label, eff, noise) in enumerate(EFFECTS)
         ]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=2) as pool:
             list(pool.map(_simulate, jobs))
         print(f"simulated {sum(j[2] for j in jobs)} logs in {time.perf_counter() - t0:.0f} s")
         print(HEADER)
-        main_r = _score(work / "main", cfg, work / "s_main")
-        print(_row(f"default noise ({cfg.simulate.current_noise_a * 1e3:g} mA)", main_r))
-        print("-- current noise sweep")
-        for x in noises:
-            print(_row(f"noise {x:g} mA", _score(work / f"noise{x}", cfg, work / f"s_n{x}")))
-        print("-- 10 % efficiency error (pipeline says 0.70)")
-        no_self = cfg.replace(estimate=dataclasses.replace(cfg.estimate, self_calibrate=False))
-        for e in etas:
-            corpus = work / f"eta{e}"
-            true = _with_efficiency(cfg, e)
-            cal = _calibrated(true, cfg, work / f"cal{e}")
-            cal_no_self = cal.replace(estimate=no_self.estimate)
-            print(_row(f"eta {e}: uncorrected", _score(corpus, no_self, work / f"a{e}")))
-            print(_row(f"eta {e}: self-calibrated", _score(corpus, cfg, work / f"b{e}")))
-            print(
-                _row(
-                    f"eta {e}: calibrate (eta={cal.actuator.efficiency:.3f})",
-                    _score(corpus, cal_no_self, work / f"c{e}"),
-                )
-            )
-        print("-- finger damping: first-order lag of θ_a behind the quasi-static curve")
-        for lag in lags:
-            print(_row(f"lag {lag * 1e3:g} ms", _score(work / f"lag{lag}", cfg, work / f"l{lag}")))
-        print("\n== targets at default noise")
-        ok_all = True
-        for key, (op, val) in TARGETS.items():
-            got = main_r[key]
-            ok = {"<=": got <= val, ">=": got >= val, "==": got == val}[op]
-            ok_all &= bool(ok)
-            print(f"  {key:<14} {got:10.4g}  target {op} {val:<6g} {'met' if ok else 'MISSED'}")
-        print("  paper (K_c MAE / SD): per phalanx 0.37 / 0.22, along the DIP 0.53 / 0.45")
-    med, n = _speed(cfg)
+        for k, (label, _, _) in enumerate(EFFECTS):
+            corpus = work / f"c{k}"
+            before = _score(corpus, cfg, work / f"b{k}")
+            cal, note = _calibrated(corpus, cfg, work / f"k{k}")
+            after = _score(corpus, cal, work / f"a{k}")
+            print(_row(f"{label}: before", before))
+            print(_row(f"{label}: after calibrate", after) + f"  {_verdict(label, after)}")
+            print(f"{'':<34} calibrate: {note}")
+    med, n_s = _speed(cfg)
     ok = med <= 0.005
     print(
-        f"\n== speed: estimate of one {n}-sample log ({n / 1000:.1f} s at 1 kHz): "
+        f"\n== speed: estimate of one {n_s}-sample log ({n_s / 1000:.1f} s at 1 kHz): "
         f"{med * 1e3:.2f} ms CPU (median of 60), target <= 5 ms: {'met' if ok else 'MISSED'}"
     )
     return 0

@@ -1,4 +1,4 @@
-"""Ingest throughput and memory against the bare readers (issue 4, item 5).
+"""Ingest throughput and memory against the bare readers.
 
 Builds, in a temporary folder, a closing of ``N`` samples (default 1 M) as a CSV file and as
 an MCAP-ROS 2 file (zstd chunks of 1 MiB, JointState on ``/joint_states``, with a summary),
@@ -14,7 +14,7 @@ then measures in one run, side by side:
   logs and on a 10 M-sample MCAP and CSV log.
 
 Rates are samples per second (one finger: one sample per message or row), best of
-``REPEATS`` runs. Prints the table and whether each target of the issue is met:
+``REPEATS`` runs. Prints the table and whether each target is met:
 MCAP ingest ≥ 0.7× bare iteration and ≥ 4× the generic decoder, CSV ingest ≥ 0.5× pyarrow,
 peak memory for 10 M samples < 2 GB.
 

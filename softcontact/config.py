@@ -62,7 +62,7 @@ def _frac(**kw: Any) -> Any:
 
 @dataclass(frozen=True)
 class JointConfig:
-    """One revolute joint of the chain and the link that follows it (model.md §1).
+    """One revolute joint of the chain and the link that follows it (docs/model.md §1).
 
     ``kind = "elastic"``: a torsion spring with stiffness and preload (the hand's MCP, PIP,
     DIP joints; they cannot turn back past their stop). ``kind = "flexure"``: a soft
@@ -105,7 +105,7 @@ class FingerConfig:
 
     name: str
     joints: tuple[JointConfig, ...]
-    #: Offset of the palmar contact surface from the link axis (model.md §6), used by the
+    #: Offset of the palmar contact surface from the link axis (docs/model.md §6), used by the
     #: simulator's circle contact and by plots.
     half_thickness_mm: float = _nonneg(default=4.0)
     #: The finger's viscoelastic relaxation time τ, s: every joint's damping is τ times its
@@ -116,7 +116,7 @@ class FingerConfig:
 
 @dataclass(frozen=True)
 class ActuatorConfig:
-    """Motor, gearhead and sensors (model.md §2)."""
+    """Motor, gearhead and sensors (docs/model.md §2)."""
 
     gear_ratio: float = _pos()
     efficiency: float = _pos()
@@ -141,7 +141,7 @@ class ActuatorConfig:
 
 @dataclass(frozen=True)
 class CsvIngestConfig:
-    """How CSV logs name and scale their columns (formats.md: CSV)."""
+    """How CSV logs name and scale their columns (docs/formats.md: CSV)."""
 
     time_column: str = "time_s"
     current_column: str = "current_a"
@@ -154,7 +154,7 @@ class CsvIngestConfig:
 
 @dataclass(frozen=True)
 class McapIngestConfig:
-    """How MCAP logs are read (formats.md: MCAP). An empty topic list reads every channel
+    """How MCAP logs are read (docs/formats.md: MCAP). An empty topic list reads every channel
     with a JointState or MotorSample schema."""
 
     topics: tuple[str, ...] = ("/joint_states",)
@@ -167,7 +167,7 @@ class McapIngestConfig:
 
 @dataclass(frozen=True)
 class IngestConfig:
-    """Signal conditioning of ingest (model.md §2)."""
+    """Signal conditioning of ingest (docs/model.md §2)."""
 
     csv: CsvIngestConfig = CsvIngestConfig()
     mcap: McapIngestConfig = McapIngestConfig()
@@ -186,7 +186,7 @@ class IngestConfig:
 
 @dataclass(frozen=True)
 class EstimateConfig:
-    """Contact detection and K_c classification (issue 5, model.md §5 and §7)."""
+    """Contact detection and K_c classification."""
 
     #: Torque increase after contact over which K_c is fitted (the paper's ΔT_a), N·mm.
     kc_window_nmm: float = _pos(default=1.5)
@@ -217,7 +217,7 @@ class EstimateConfig:
     min_confidence: float = _frac(default=0.8)
     #: Relative model uncertainty on K_c added in quadrature to the fit's uncertainty.
     model_rel_uncertainty: float = _nonneg(default=0.04)
-    #: DIP fraction boundary between position A and B (formats.md: 0.6).
+    #: DIP fraction boundary between position A and B (docs/formats.md: 0.6).
     dip_ab_boundary: float = _frac(default=0.6)
     #: DIP position (A/B) posterior below this: status ambiguous (the A/B call is still made).
     min_dip_confidence: float = _frac(default=0.65)
@@ -230,7 +230,7 @@ class EstimateConfig:
 
 @dataclass(frozen=True)
 class TablesConfig:
-    """The grid of the K_c tables (issue 2) and of the estimator's lookup."""
+    """The grid of the K_c tables and of the estimator's lookup."""
 
     ta_min_nmm: float = _pos(default=12.5)
     ta_max_nmm: float = _pos(default=24.0)

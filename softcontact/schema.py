@@ -1,4 +1,4 @@
-"""The tables that cross stage boundaries, as pyarrow schemas (formats.md, issues 4–6).
+"""The tables that cross stage boundaries, as pyarrow schemas (docs/formats.md).
 
 Readers, writers and stages import these so that a column is named and typed in one place.
 
@@ -73,7 +73,7 @@ SEGMENTS = ("rest", "preshaping", "contact")
 #: Estimate statuses: ``ok`` and machine-readable reasons.
 STATUSES = ("ok", "ambiguous", "no_motion", "too_short", "kc_out_of_range", "bad_input")
 
-#: ESTIMATES/contacts.parquet: formats.md's columns first, then ours.
+#: ESTIMATES/contacts.parquet: docs/formats.md's columns first, then ours.
 CONTACTS = pa.schema(
     [
         ("log_id", pa.string()),
@@ -89,7 +89,7 @@ CONTACTS = pa.schema(
         ("dip_position", pa.string()),
         ("confidence", pa.float64()),
         ("status", pa.string()),
-        # ---- beyond formats.md
+        # ---- beyond docs/formats.md
         ("kc_sd_nmm_per_rad", pa.float64()),  # 1-sigma uncertainty of the measured K_c
         ("kc_model_nmm_per_rad", pa.float64()),  # model K_c at the best link and fraction
         ("position_fraction_lo", pa.float64()),  # interval of fractions consistent with K_c
@@ -119,7 +119,7 @@ TRACES = pa.schema(
     ]
 )
 
-#: labels.csv columns (formats.md).
+#: labels.csv columns (docs/formats.md).
 LABELS_COLUMNS = (
     "log_id",
     "finger",

@@ -1,11 +1,11 @@
 """``softcontact tables``: the model's K_c lookup table, the preshaping curve and the figures.
 
-Evaluates the finger model of model.md on the grid of the pipeline's ``[tables]`` section and
+Evaluates the finger model of docs/model.md on the grid of the pipeline's ``[tables]`` section and
 writes, into the output folder,
 
-- ``kc_table.parquet`` — first-contact stiffness K_c (model.md §5, the closed form of
+- ``kc_table.parquet`` — first-contact stiffness K_c (docs/model.md §5, the closed form of
   Eqs. 16–30) for every tabulated torque T_a, link and contact fraction c/L;
-- ``preshaping.parquet`` — the free-closing curve (model.md §3, Eqs. 2–4, 14, 15): θ_a, the
+- ``preshaping.parquet`` — the free-closing curve (docs/model.md §3, Eqs. 2–4, 14, 15): θ_a, the
   secant K_a = T_a/θ_a, every joint angle, the tendon displacement and the tangent stiffness
   dT_a/dθ_a, from the first torque step up to ``ta_max_nmm``;
 - ``fig4_preshaping.png``, ``fig6_system_stiffness.png``, ``fig8_kc_vs_position.png`` and

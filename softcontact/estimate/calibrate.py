@@ -15,8 +15,8 @@ The quick fit:
 
 The paper (§6.4) calibrates an "actuated efficiency" by hand against a full closing with no
 contact. Here it is a least-squares fit. In the all-joints-turning stage the free model is
-linear, T_a = K_t·(θ_a + P) with K_t = 1/Σ X_j²/k_j and P = Σ_elastic X_j θ_j0 (model.md §3),
-and the motor current is (model.md §2, inverted)
+linear, T_a = K_t·(θ_a + P) with K_t = 1/Σ X_j²/k_j and P = Σ_elastic X_j θ_j0 (docs/model.md §3),
+and the motor current is (docs/model.md §2, inverted)
 
     i = T_a / G + i_f·sgn(φ̇) + i_0,     G = N·η·k_M·(r_1/r_s),
 

@@ -1,6 +1,6 @@
 """Name the contacting phalanx, link and position from a measured K_c (paper §5.2, §6.2).
 
-The model's first-contact K_c (model.md §5) at the measured contact configuration is
+The model's first-contact K_c (docs/model.md §5) at the measured contact configuration is
 evaluated on a grid of links × fractions; each grid point explains the measured K_c with a
 Gaussian likelihood of variance σ_fit² + (ρ·K_model)² (fit uncertainty plus a relative model
 uncertainty ρ).
@@ -9,7 +9,7 @@ uncertainty ρ).
   each phalanx's length and over phalanges: p(P) ∝ Σ_{points on P} w·likelihood. These are
   the reported ``p_mcp``, ``p_pip``, ``p_dip``.
 - The **confidence** is that posterior of the call. Where the measured K_c (±1σ) falls in
-  the overlap of two phalanges' model ranges (model.md §5: above ~22 N·mm the DIP values
+  the overlap of two phalanges' model ranges (docs/model.md §5: above ~22 N·mm the DIP values
   fall into the PIP ones) the call is structurally ambiguous, whatever the prior says: the
   confidence is then capped by the profile share ℓ_call / Σ_P ℓ_P (ℓ_P the best likelihood
   anywhere on phalanx P, near 1/2 inside an overlap), and ``overlap`` is set so the
@@ -21,7 +21,7 @@ uncertainty ρ).
 
 Two contact hypotheses (``modes``) are weighed together. **Sliding** is the frictionless
 contact of the paper (the contact point slides along the link); **sticking** holds it
-tangentially too (model.md §5's K_c with the tangential row, :mod:`softcontact.model`),
+tangentially too (docs/model.md §5's K_c with the tangential row, :mod:`softcontact.model`),
 which stiffens the finger, most on the PIP links. The posterior is joint over (mode, link,
 fraction) with a mode prior ``sticking_prior``; a sticking point that needs a friction
 ratio |df_t/df_n| above ``max_friction_coefficient`` (or a pulling normal force) is

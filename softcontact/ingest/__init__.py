@@ -1,4 +1,4 @@
-"""Ingest: any motor log in (formats.md), a clean actuation table out (model.md §2).
+"""Ingest: any motor log in (docs/formats.md), a clean actuation table out (docs/model.md §2).
 
 Layers, each usable alone:
 

@@ -57,7 +57,7 @@ __all__ = ["discover_logs", "partition_dir", "run_ingest", "sha256_file"]
 _SUFFIXES = (".csv", ".mcap")
 
 
-#: Ground-truth files of formats.md (and the simulator's truth), never motor logs: a folder
+#: Ground-truth files of docs/formats.md (and the simulator's truth), never motor logs: a folder
 #: scan passes over them, so ``softcontact run sample_logs`` reads only the logs.
 _NOT_LOGS = frozenset({"labels.csv", "truth.csv"})
 

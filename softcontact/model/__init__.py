@@ -1,4 +1,4 @@
-"""The soft-finger model of model.md: pure numpy, no I/O.
+"""The soft-finger model of docs/model.md: pure numpy, no I/O.
 
 - :mod:`~softcontact.model.finger` — the chain as arrays, flexure stiffness (Eq. 1).
 - :mod:`~softcontact.model.preshaping` — free closing θ(T_a), θ_a(T_a), K_a (Eqs. 2–4, 14, 15).

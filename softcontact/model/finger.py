@@ -1,7 +1,7 @@
 """The finger as arrays: a planar serial chain of revolute joints driven by one tendon.
 
-Implements the parameter side of model.md §1–2 and the paper's Eq. 1 (flexure stiffness
-K = E·I/d, I = w·t³/12) and the transmission of Eq. 13 in model.md's linear reading
+Implements the parameter side of docs/model.md §1–2 and the paper's Eq. 1 (flexure stiffness
+K = E·I/d, I = w·t³/12) and the transmission of Eq. 13 in docs/model.md's linear reading
 (X_j = r_j / r_1, actuator referred to the first pulley).
 
 Pure numpy: build a :class:`FingerModel` from arrays (or from a pipeline's
@@ -130,7 +130,7 @@ class FingerModel:
 
     @property
     def transmission(self) -> FloatArray:
-        """X_j = r_j / r_1: joint j receives X_j·T_a; θ_a = Σ X_j θ_j (model.md §2)."""
+        """X_j = r_j / r_1: joint j receives X_j·T_a; θ_a = Σ X_j θ_j (docs/model.md §2)."""
         return self.moment_arm_mm / self.moment_arm_mm[0]
 
     @property

@@ -1,4 +1,4 @@
-"""Kinetostatics of the finger in contact (paper Eqs. 5–13; model.md §4).
+"""Kinetostatics of the finger in contact (paper Eqs. 5–13; docs/model.md §4).
 
 Absolute link angles α_m = Σ_{j≤m} θ_j; the open finger points along +y and flexes toward
 +x. A frictionless normal force f_m on link m at distance c_m from joint m has the moment
@@ -73,7 +73,7 @@ def jacobian(model: FingerModel, theta_rad: ArrayLike, c_mm: ArrayLike) -> Float
 def joint_torque_imbalance(
     model: FingerModel, theta_rad: ArrayLike, ta_nmm: ArrayLike
 ) -> FloatArray:
-    """(..., n) τ = X·T_a − K(θ + θ_0), the stop's share removed (model.md §4).
+    """(..., n) τ = X·T_a − K(θ + θ_0), the stop's share removed (docs/model.md §4).
 
     An elastic joint on its stop (θ_j ≤ 0) whose spring out-pulls the tendon has that excess
     taken by the stop, so only a forward (flexing) imbalance remains for a contact to carry.

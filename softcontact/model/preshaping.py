@@ -1,4 +1,4 @@
-"""Preshaping, the finger closing with no contact (paper Eqs. 2–4, 14, 15; model.md §3).
+"""Preshaping, the finger closing with no contact (paper Eqs. 2–4, 14, 15; docs/model.md §3).
 
 Every joint is in spring equilibrium, θ_j = max(0, X_j·T_a/k_j − θ_j0): elastic joints stay
 on their stop until their preload is overcome, flexures (θ_j0 = 0) bend from the start. The
@@ -42,7 +42,7 @@ def breakaway_torques(model: FingerModel) -> FloatArray:
 
 def free_joints(model: FingerModel, ta_nmm: ArrayLike) -> NDArray[np.bool_]:
     """(..., n) True where joint j turns at T_a (off its stop). Exactly at the breakaway
-    torque a joint is still on its stop (model.md: C_j = 0 while held by its preload)."""
+    torque a joint is still on its stop (docs/model.md: C_j = 0 while held by its preload)."""
     ta = np.asarray(ta_nmm, dtype=float)[..., None]
     return ta * model.transmission > model.stiffness_nmm_per_rad * model.preload_rad
 

@@ -1,4 +1,4 @@
-"""Instantaneous stiffness at initial contact, K_c = dT_a/dθ_a (paper Eqs. 16–30; model.md §5).
+"""Instantaneous stiffness at initial contact, K_c = dT_a/dθ_a (paper Eqs. 16–30; docs/model.md §5).
 
 At the instant of first contact on link i at distance c (f = 0, the preshaping
 configuration), raise T_a by dT_a. The joints beyond i stay in spring equilibrium, the
@@ -143,7 +143,7 @@ def kc_first_contact(
 ) -> FloatArray:
     """K_c (N·mm/rad) of a first contact at actuation torque T_a on ``link`` at distance c.
 
-    The configuration is the preshaping equilibrium at T_a (model.md §3). Broadcasts over
+    The configuration is the preshaping equilibrium at T_a (docs/model.md §3). Broadcasts over
     ``ta_nmm`` and ``c_mm``.
     """
     ta = np.asarray(ta_nmm, dtype=float)
@@ -195,7 +195,7 @@ def kc_table(
     fractions: ArrayLike,
     links: ArrayLike | None = None,
 ) -> dict[str, NDArray]:
-    """The K_c lookup table on a grid, flat columns (issue 2's ``kc_table.parquet``).
+    """The K_c lookup table on a grid, flat columns.
 
     Rows are ordered by torque, then link, then fraction. Returns a dict of 1-D arrays:
     ``ta_nmm``, ``link`` (1-based), ``phalanx``, ``position_fraction``, ``kc_nmm_per_rad``.

@@ -1,10 +1,10 @@
 """The paper's model figures redrawn from our finger model (paper Figs. 4, 6, 8, 9).
 
 - :func:`plot_preshaping` — Fig. 4: joint angles (a) and tendon displacement (b) against the
-  tendon force T = T_a / r_1 during free closing (model.md §3, Eqs. 2–4, 14);
+  tendon force T = T_a / r_1 during free closing (docs/model.md §3, Eqs. 2–4, 14);
 - :func:`plot_system_stiffness` — Fig. 6: the secant system stiffness K_a = T_a/θ_a
   (Eq. 15) and the tangent stiffness dT_a/dθ_a against T_a, breakaway torques marked;
-- :func:`plot_kc_vs_position` — Fig. 8: first-contact K_c (model.md §5) against the contact
+- :func:`plot_kc_vs_position` — Fig. 8: first-contact K_c (docs/model.md §5) against the contact
   position along the finger, coloured by phalanx, one line style per torque;
 - :func:`plot_kc_dip` — Fig. 9: K_c along the DIP phalanx against c/L at several torques,
   positions A and B marked.

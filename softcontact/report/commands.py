@@ -59,7 +59,7 @@ from softcontact.results import CommandResult
 
 __all__ = ["LABEL_DIP_BOUNDARY", "run_report"]
 
-#: formats.md: a label's DIP position is A below this fraction on the last link, B at or above.
+#: docs/formats.md: a label's DIP position is A below this fraction on the last link, B at or above.
 LABEL_DIP_BOUNDARY = 0.6
 
 _BASIS = {
@@ -91,7 +91,7 @@ def run_report(
     cfg : the pipeline (its finger gives the model K_c and the free curve).
     out : the report folder; it must not hold the estimates or the labels, and if it exists
         it must be empty or a previous report.
-    labels : ``labels.csv`` (formats.md), optional. A ``truth.csv`` beside it is used when
+    labels : ``labels.csv`` (docs/formats.md), optional. A ``truth.csv`` beside it is used when
         present (contact-time errors).
     max_traces : at most this many trace plots (0: none).
     progress : progress display (the trace plots are tracked).

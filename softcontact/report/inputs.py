@@ -1,9 +1,9 @@
 """Readers of what ``softcontact report`` consumes: estimates, labels, truth and traces.
 
-- ``ESTIMATES/contacts.parquet`` (schema :data:`softcontact.schema.CONTACTS`; formats.md's
+- ``ESTIMATES/contacts.parquet`` (schema :data:`softcontact.schema.CONTACTS`; docs/formats.md's
   columns are required, the extra ones are used when present);
 - ``ESTIMATES/traces/log_id=<id>/*.parquet`` (schema :data:`softcontact.schema.TRACES`);
-- ``labels.csv`` (formats.md: Labels), validated against the pipeline's finger: every fault
+- ``labels.csv`` (docs/formats.md: Labels), validated against the pipeline's finger: every fault
   is one :class:`~softcontact.errors.InputError` naming the file, the line and the value;
 - ``truth.csv`` beside ``labels.csv`` (written by ``softcontact simulate``), optional: its
   ``t_contact_s`` and ``ta_contact_nmm`` give the contact-time and contact-torque errors.
@@ -38,7 +38,7 @@ __all__ = [
 
 PHALANGES = ("MCP", "PIP", "DIP")
 
-#: formats.md's columns of contacts.parquet: a report cannot be made without them.
+#: docs/formats.md's columns of contacts.parquet: a report cannot be made without them.
 CONTACTS_REQUIRED = tuple(CONTACTS.names[: CONTACTS.get_field_index("status") + 1])
 
 _TRUE = {"true"}
@@ -53,13 +53,13 @@ _FALSE = {"false"}
 def read_contacts(estimates: Path) -> pd.DataFrame:
     """Read ``ESTIMATES/contacts.parquet`` into a DataFrame with every CONTACTS column.
 
-    Missing optional columns (those beyond formats.md) are added as nulls. Phalanx values
+    Missing optional columns (those beyond docs/formats.md) are added as nulls. Phalanx values
     ``none`` or empty are read as null (no call).
 
     Raises
     ------
     InputError
-        The file is missing or unreadable, a formats.md column is missing, a (log_id, finger)
+        The file is missing or unreadable, a docs/formats.md column is missing, a (log_id, finger)
         pair repeats, or a phalanx / dip_position value is not one of the allowed ones.
     """
     path = Path(estimates) / "contacts.parquet"
@@ -131,7 +131,7 @@ def read_labels(
     default_finger: str,
     dip_boundary: float = 0.6,
 ) -> pd.DataFrame:
-    """Read and validate ``labels.csv`` (formats.md: Labels).
+    """Read and validate ``labels.csv`` (docs/formats.md: Labels).
 
     Parameters
     ----------

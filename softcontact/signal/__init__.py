@@ -1,6 +1,6 @@
 """Signal conditioning: motor current and position → actuation torque and actuator angle.
 
-See :mod:`softcontact.signal.actuation` (model.md §2).
+See :mod:`softcontact.signal.actuation` (docs/model.md §2).
 """
 
 from softcontact.signal.actuation import (

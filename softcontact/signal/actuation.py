@@ -1,4 +1,4 @@
-"""From motor current and position to actuation torque T_a and actuator angle θ_a (model.md §2).
+"""From motor current and position to actuation torque T_a and actuator angle θ_a (docs/model.md §2).
 
 Pure functions on numpy arrays with keyword-only options (no I/O, no state), so that ingest,
 calibrate, the estimator and a notebook all use the same arithmetic:
@@ -25,7 +25,7 @@ calibrate, the estimator and a notebook all use the same arithmetic:
   giving the columns of :data:`softcontact.schema.SAMPLES`.
 
 Sign convention: positive current drives the finger closed and the motor angle grows as it
-closes (formats.md: signed current and position; the same sign for both).
+closes (docs/formats.md: signed current and position; the same sign for both).
 """
 
 from __future__ import annotations
@@ -233,7 +233,7 @@ def actuator_angle_rad(
     r1_mm: float,
     spool_radius_mm: float,
 ) -> np.ndarray:
-    """Actuator angle θ_a = ((φ − φ_rest)/N)·(r_s/r_1) in rad, shape (n,) (model.md §2)."""
+    """Actuator angle θ_a = ((φ − φ_rest)/N)·(r_s/r_1) in rad, shape (n,) (docs/model.md §2)."""
     phi = np.asarray(motor_position_rad, dtype=np.float64)
     return (phi - rest_motor_position_rad) * (spool_radius_mm / (gear_ratio * r1_mm))
 

@@ -11,9 +11,9 @@ The Python API:
   folder ``OUT/logs/*``, ``OUT/labels.csv``, ``OUT/truth.csv``; :func:`run_simulate` is what
   the CLI calls.
 
-The physics is in :mod:`~softcontact.sim.contact` (model.md §6), the drives in
+The physics is in :mod:`~softcontact.sim.contact` (docs/model.md §6), the drives in
 :mod:`~softcontact.sim.drives` and the actuator/sensor model in :mod:`~softcontact.sim.sensor`
-(model.md §2). Randomness comes from ``numpy.random.Generator``s seeded from the seed and the
+(docs/model.md §2). Randomness comes from ``numpy.random.Generator``s seeded from the seed and the
 log's index, so the same seed gives the same bytes.
 """
 

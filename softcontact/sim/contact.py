@@ -1,9 +1,9 @@
-"""Quasi-static contact of the finger with a rigid circle (model.md §6; paper Sections 2–5).
+"""Quasi-static contact of the finger with a rigid circle (docs/model.md §6; paper Sections 2–5).
 
 The object is a circle of radius R (mm) in the finger's plane, fixed relative to the palm (a
 cylinder seen end-on; R = 0 is an edge). :func:`place_object` puts it where a chosen link at
 a chosen fraction of its length touches it at a chosen actuation torque T_c: the finger is in
-its preshaping configuration at T_c (model.md §3) and the circle is tangent to the link's
+its preshaping configuration at T_c (docs/model.md §3) and the circle is tangent to the link's
 palmar surface (the line offset ``half_thickness_mm`` from the link axis, toward +x when the
 link is straight) at that point, on the palmar side.
 
@@ -20,7 +20,7 @@ subject to g_m(θ) ≥ 0 for every link (no penetration) and θ_j ≥ 0 for the 
     K(θ + θ_0) − T_a X − Σ_m f_m ∇g_m − μ = 0,   g_m = 0 for the links in contact,
 
 with normal forces f_m ≥ 0 and stop reactions μ_j ≥ 0. For a contact inside the segment,
-−∇g_m is exactly the row Γ_m of model.md §4 at c = the tangent point (so f_m is Eq. 12's
+−∇g_m is exactly the row Γ_m of docs/model.md §4 at c = the tangent point (so f_m is Eq. 12's
 force); at a segment's end the contact is a corner (the fingertip's palmar corner for the
 last link) and ∇g_m is the same virtual-work expression with the corner's normal.
 Frictionless contact lets the tangent point slide. Newton's method solves the KKT system
@@ -566,7 +566,7 @@ class QuasiStaticCurve:
 
 
 def free_curve(model: FingerModel, ta_end_nmm: float) -> QuasiStaticCurve:
-    """The no-contact closing (model.md §3) from 0 to ``ta_end_nmm``; exact at its nodes."""
+    """The no-contact closing (docs/model.md §3) from 0 to ``ta_end_nmm``; exact at its nodes."""
     tb = breakaway_torques(model)
     ta = np.unique(np.concatenate([[0.0, ta_end_nmm], tb[tb < ta_end_nmm]]))
     m = ta.size

@@ -1,4 +1,4 @@
-"""Actuator and sensor model: what the servo controller logs (the inverse of model.md §2).
+"""Actuator and sensor model: what the servo controller logs (the inverse of docs/model.md §2).
 
 The motor (torque constant k_M in mN·m/A = N·mm/A) drives the tendon spool of radius r_s
 through a gearhead of ratio N and efficiency η; the actuator is referred to the MCP pulley of
@@ -7,7 +7,7 @@ motion,
 
     i = T_a·r_s / (r_1·N·η·k_M) + i_f·sgn(φ̇),        φ = θ_a·N·(r_1/r_s) + φ_0,
 
-which model.md §2 inverts as T_a = N·η·k_M·(i − i_f·sgn φ̇)·(r_1/r_s) and
+which docs/model.md §2 inverts as T_a = N·η·k_M·(i − i_f·sgn φ̇)·(r_1/r_s) and
 θ_a = ((φ − φ_rest)/N)·(r_s/r_1). The sign is the drive's smooth friction sign (0 at rest).
 The logged current adds Gaussian noise and is quantised to the ADC step; the logged angle is
 quantised to the position sensor's counts per motor revolution, with an arbitrary zero φ_0.

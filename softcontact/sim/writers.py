@@ -1,4 +1,4 @@
-"""Writers of simulated motor logs in every format of formats.md, and of labels and truth.
+"""Writers of simulated motor logs in every format of docs/formats.md, and of labels and truth.
 
 - CSV: optional ``#`` comment lines of metadata, a header, columns ``time_s``, ``current_a``,
   ``position_rad``; a ``finger`` column when the log holds several fingers (one row per
@@ -10,7 +10,7 @@
   the record's log time is the recorder's (epoch) clock.
 - MCAP, JSON (schema encoding ``jsonschema``, schema ``softcontact.MotorSample``, message
   encoding ``json``): one object per finger per sample.
-- ``labels.csv`` (formats.md) and ``truth.csv`` (everything else the simulator knows).
+- ``labels.csv`` (docs/formats.md) and ``truth.csv`` (everything else the simulator knows).
 
 Every file is written through :func:`softcontact.io.atomic.atomic_file`. Nothing embeds the
 wall-clock time, so the same inputs give the same bytes.
@@ -307,7 +307,7 @@ def _write_table(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str,
 
 
 def write_labels(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
-    """Write ``labels.csv`` (formats.md): one row per (log, finger), columns
+    """Write ``labels.csv`` (docs/formats.md): one row per (log, finger), columns
     :data:`softcontact.schema.LABELS_COLUMNS`; ``contact`` true/false, ``link`` empty and
     ``phalanx`` ``none`` without contact, ``dip_position`` only on the DIP link."""
     return _write_table(Path(path), LABELS_COLUMNS, rows)

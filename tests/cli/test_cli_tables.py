@@ -1,6 +1,6 @@
 """``softcontact tables`` through typer's CliRunner, checked against an independent model.
 
-The reference below is written from model.md alone (its §1 parameter table and the formulas
+The reference below is written from docs/model.md alone (its §1 parameter table and the formulas
 of §3–5), not from the package: every row of both parquet files must match it to 1e-6.
 """
 
@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from softcontact.cli import app
 
-# model.md §1: name, elastic?, phalanx, r (mm), k (N·mm/rad), θ0 (rad), L (mm)
+# docs/model.md §1: name, elastic?, phalanx, r (mm), k (N·mm/rad), θ0 (rad), L (mm)
 JOINTS = [
     ("MCP", True, "MCP", 5.0, 12.8, 0.9375, 14.0),
     ("soft1", False, "MCP", 2.5, 10.0 * 12.0 * 3.5**3 / 12.0 / 4.0, 0.0, 10.0),

@@ -2,7 +2,7 @@
 
 Deliberately independent of softcontact.sim and softcontact.ingest: the quasi-static path is
 the free curve up to contact and the first-order contact response after it (slope K_c from
-model.md's closed form, written out here), the sensor model is model.md §2 inverted, and
+docs/model.md's closed form, written out here), the sensor model is docs/model.md §2 inverted, and
 "ingest" is a plain Butterworth filter. Exact truth, cheap to make.
 """
 

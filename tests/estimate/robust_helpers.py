@@ -1,17 +1,17 @@
-"""Motor traces with known truth for the estimator's robustness tests (issue 5, items 2, 7).
+"""Motor traces with known truth for the estimator's robustness tests.
 
 Two sources of closings:
 
 - :func:`physics_log` runs the project's simulator (``softcontact.sim``) without sensor
-  noise (cached), and :func:`sensed` adds the sensor of model.md §2 — so one contact
+  noise (cached), and :func:`sensed` adds the sensor of docs/model.md §2 — so one contact
   simulation serves every noise level and efficiency; sample rate, jitter, lag and clock
   origin go to the simulator.
 - :func:`servo_trace` and :func:`ramp_trace` build traces the simulator does not make —
   closings that pause, reverse, hold, stall at the current limit, start mid-motion or only
   open — directly from the model, independently of the simulator: the quasi-static path is
-  the free curve θ_a(T_a) (model.md §3) up to the contact torque T_c and the first-order
+  the free curve θ_a(T_a) (docs/model.md §3) up to the contact torque T_c and the first-order
   contact response θ_c + (T_a − T_c)/K_c after it (K_c from
-  :func:`softcontact.model.kc_first_contact`), and the sensor is model.md §2 inverted
+  :func:`softcontact.model.kc_first_contact`), and the sensor is docs/model.md §2 inverted
   (friction current i_f·sgn(φ̇), Gaussian noise, a 1 mA ADC step, 3000 counts per motor
   revolution, an arbitrary motor zero).
 
@@ -115,7 +115,7 @@ def sensed(
     log, *, noise_a: float = 0.002, seed: int = 0, efficiency: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_s, current_a, position_rad) of a noise-free simulated log with the sensor of
-    model.md §2: Gaussian current noise, the 1 mA ADC step, 3000 counts per motor turn.
+    docs/model.md §2: Gaussian current noise, the 1 mA ADC step, 3000 counts per motor turn.
 
     ``efficiency`` is the true gearhead efficiency if it differs from the pipeline's (the
     current the motor needs for the same T_a scales with 1/η).
@@ -235,7 +235,7 @@ def sensor_log(
     t0_s: float = 42.0,
     path: Path | None = None,
 ) -> Logged:
-    """What the controller logs for a true (T_a, θ_a) series (model.md §2 inverted)."""
+    """What the controller logs for a true (T_a, θ_a) series (docs/model.md §2 inverted)."""
     rng = np.random.default_rng(seed)
     eta = ACT.efficiency if efficiency is None else efficiency
     gain = ACT.gear_ratio * eta * ACT.torque_constant_mnm_per_a * R1 / ACT.spool_radius_mm

@@ -102,7 +102,7 @@ def test_model_value_classifies_to_its_own_phalanx(link, frac, ta, phalanx):
 
 
 def test_contact_next_to_the_pip_joint_is_less_certain():
-    # model.md §5: link 5 near its joint approaches the MCP values
+    # docs/model.md §5: link 5 near its joint approaches the MCP values
     def conf(link, frac):
         kc = kc_closed_form(16.0, link, frac)
         return classify_kc(
@@ -114,7 +114,7 @@ def test_contact_next_to_the_pip_joint_is_less_certain():
 
 
 def test_dip_and_pip_overlap_at_high_torque_is_ambiguous():
-    # model.md §5: above ~22 N·mm the DIP values fall again and overlap the PIP ones
+    # docs/model.md §5: above ~22 N·mm the DIP values fall again and overlap the PIP ones
     kc = kc_closed_form(23.0, 7, 0.05)
     c = classify_kc(MODEL, 23.0, kc, 0.03 * kc, model_rel_uncertainty=0.04, dip_ab_boundary=0.6)
     assert c.overlap

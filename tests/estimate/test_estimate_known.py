@@ -1,4 +1,4 @@
-"""The estimator on closings with known answers (issue 5, item 7)."""
+"""The estimator on closings with known answers."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Robustness of contact detection and classification (issue 5, items 2 and 7).
+"""Robustness of contact detection and classification.
 
 Every case has a known truth and asserts the physically right outcome: no false alarm on a
 closing without contact, the contact found with the right phalanx where the physics allows
@@ -40,7 +40,7 @@ from tests.estimate.robust_helpers import (
 
 STATUSES = {"ok", "ambiguous", "no_motion", "too_short", "bad_input", "kc_out_of_range"}
 MIN_CONF = CFG.estimate.min_confidence
-#: Preshaping tangent stiffness once every joint turns, N·mm/rad (model.md §3: 5.52).
+#: Preshaping tangent stiffness once every joint turns, N·mm/rad (docs/model.md §3: 5.52).
 KT_MODEL = float(tangent_stiffness(MODEL, 20.0))
 #: T_a offset of the motor's Coulomb friction, i_f·gain (3.24 N·mm nominal).
 BAND = GAIN_NOMINAL * ACT.friction_current_a
@@ -649,7 +649,7 @@ def test_contact_next_to_the_pip_joint(ta_contact):
 
 @pytest.mark.parametrize(("fraction", "ta_contact"), [(0.03, 22.5), (0.05, 22.8), (0.1, 23.0)])
 def test_dip_pip_overlap_is_ambiguous(fraction, ta_contact):
-    """Above ~22 N·mm a DIP contact near its joint has the K_c of a PIP contact (model.md
+    """Above ~22 N·mm a DIP contact near its joint has the K_c of a PIP contact (docs/model.md
     §5): ``ambiguous``, not a confident PIP."""
     path = Path(7, fraction, ta_contact)
     for seed in (0, 1):

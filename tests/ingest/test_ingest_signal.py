@@ -1,4 +1,4 @@
-"""Signal conditioning (model.md §2) against independent numbers."""
+"""Signal conditioning (docs/model.md §2) against independent numbers."""
 
 from __future__ import annotations
 

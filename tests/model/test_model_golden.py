@@ -1,6 +1,6 @@
-"""Golden values of the nominal finger (model.md §1, §3, §5), from the shipped pipeline file.
+"""Golden values of the nominal finger (docs/model.md §1, §3, §5), from the shipped pipeline file.
 
-The expected numbers are model.md's own table, not outputs of the code.
+The expected numbers are docs/model.md's own table, not outputs of the code.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from softcontact.model import (
     tangent_stiffness,
 )
 
-# model.md §5: (T_a, link) -> K_c at c/L = 0.2, 0.4, 0.6, 0.8
+# docs/model.md §5: (T_a, link) -> K_c at c/L = 0.2, 0.4, 0.6, 0.8
 GOLDEN_KC = {
     (16.0, 1): (9.701, 9.701, 9.701, 9.701),
     (16.0, 4): (10.174, 10.220, 10.254, 10.280),
@@ -31,7 +31,7 @@ GOLDEN_KC = {
     (20.0, 7): (38.648, 53.936, 72.237, 92.836),
 }
 FRACTIONS = (0.2, 0.4, 0.6, 0.8)
-# model.md §1: link lengths L_j (mm)
+# docs/model.md §1: link lengths L_j (mm)
 LENGTHS = (14.0, 10.0, 10.0, 10.0, 13.0, 12.0, 22.0)
 
 

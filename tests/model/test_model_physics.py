@@ -1,4 +1,4 @@
-"""Physics of the finger model held against independent facts (model.md §3–5).
+"""Physics of the finger model held against independent facts (docs/model.md §3–5).
 
 The references here are written from scratch in the test: forward kinematics and moment arms
 from 2-D cross products, a KKT solve of the constrained linearised equilibrium, a nonlinear

@@ -13,7 +13,7 @@ from report_fakes import CFG, Case, build
 
 from softcontact.report.commands import run_report
 
-# Torques and places chosen on model.md's golden table, so that the model K_c at each label
+# Torques and places chosen on docs/model.md's golden table, so that the model K_c at each label
 # is a published number (the K_c column of the comment).
 CASES = [
     Case("c01", True, 1, 0.5, kc_error=0.2, dt_s=0.01),  # MCP, 9.701, correct

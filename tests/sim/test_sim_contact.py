@@ -1,4 +1,4 @@
-"""Contact simulation (model.md §6): first-contact slope = K_c, f ≥ 0, equilibrium."""
+"""Contact simulation (docs/model.md §6): first-contact slope = K_c, f ≥ 0, equilibrium."""
 
 from __future__ import annotations
 
@@ -13,14 +13,14 @@ from softcontact.model import actuator_angle, contact_force, kc_first_contact
 from softcontact.sim import simulate_closing
 from softcontact.sim.contact import palmar_gaps, place_object, trace_contact
 
-# Written here from model.md §2, independently of softcontact.sim.sensor.
+# Written here from docs/model.md §2, independently of softcontact.sim.sensor.
 N, ETA, KM, IF, RS, R1 = 64.0, 0.70, 2.68, 0.027, 5.0, 5.0
 
 CASES = [(1, 0.5), (2, 0.5), (3, 0.5), (4, 0.5), (5, 0.5), (6, 0.5), (7, 0.4), (7, 0.8)]
 
 
 def _actuation(log, rest_window_s=0.2, v_rest=0.02):
-    """T_a and θ_a from a log's current and motor angle (model.md §2)."""
+    """T_a and θ_a from a log's current and motor angle (docs/model.md §2)."""
     t, i, phi = log.t_s, log.current_a, log.position_rad
     phi_rest = phi[t < t[0] + rest_window_s].mean()
     theta_a = (phi - phi_rest) / N * (RS / R1)

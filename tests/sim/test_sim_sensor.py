@@ -1,4 +1,4 @@
-"""Actuator/sensor model: the inverse of model.md §2, quantisation, clocks."""
+"""Actuator/sensor model: the inverse of docs/model.md §2, quantisation, clocks."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def test_current_and_angle_invert_model_md_section_2(cfg):
     ta = rng.uniform(0, 25, 200)
     sign = rng.choice([-1.0, 0.0, 1.0], 200)
     i = motor_current_a(s, ta, sign)
-    # model.md §2, written out: T_a = N·η·k_M·(i − i_f·sgn)·(r_1/r_s)
+    # docs/model.md §2, written out: T_a = N·η·k_M·(i − i_f·sgn)·(r_1/r_s)
     ta_back = 64.0 * 0.70 * 2.68 * (i - 0.027 * sign) * (5.0 / 5.0)
     assert ta_back == pytest.approx(ta, abs=1e-12)
     th = rng.uniform(0, 2.5, 200)

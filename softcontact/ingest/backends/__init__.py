@@ -1,4 +1,4 @@
-"""Reader backends: every motor-log format of formats.md behind one small interface.
+"""Reader backends: every motor-log format of docs/formats.md behind one small interface.
 
 Each backend module (:mod:`.csv_`, :mod:`.mcap_ros2`, :mod:`.mcap_json`) exposes one
 :class:`Backend` instance named ``BACKEND`` whose ``read(path, cfg, log_id=...)`` returns a

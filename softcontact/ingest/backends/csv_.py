@@ -1,4 +1,4 @@
-"""CSV motor logs (formats.md: CSV) → the canonical table, through pyarrow's CSV reader.
+"""CSV motor logs (docs/formats.md: CSV) → the canonical table, through pyarrow's CSV reader.
 
 The contract: an optional block of ``#`` comment lines, a comma-separated header row, then one
 row per sample with ``time_s`` (s), ``current_a`` (A) and ``position_rad`` (motor shaft angle,

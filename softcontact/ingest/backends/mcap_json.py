@@ -1,4 +1,4 @@
-"""MCAP logs of JSON motor samples (formats.md: MCAP, JSON) → the canonical table.
+"""MCAP logs of JSON motor samples (docs/formats.md: MCAP, JSON) → the canonical table.
 
 A channel is read when its schema encoding is ``jsonschema``, its schema name is
 ``ingest.mcap.json_schema_name`` (``softcontact.MotorSample``) and its message encoding is
@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
 __all__ = ["BACKEND", "FIELDS", "read_mcap_json_log"]
 
-#: The fields of one MotorSample object (formats.md).
+#: The fields of one MotorSample object (docs/formats.md).
 FIELDS = ("finger", "time_s", "current_a", "position_rad")
 
 

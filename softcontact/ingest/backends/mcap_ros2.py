@@ -1,4 +1,4 @@
-"""MCAP logs of ROS 2 ``sensor_msgs/msg/JointState`` (formats.md: MCAP) → the canonical table.
+"""MCAP logs of ROS 2 ``sensor_msgs/msg/JointState`` (docs/formats.md: MCAP) → the canonical table.
 
 A channel is read when its schema is ``sensor_msgs/msg/JointState`` (schema encoding
 ``ros2msg``), its message encoding is ``cdr`` and its topic is one of ``ingest.mcap.topics``
