@@ -1,4 +1,4 @@
-"""Contact detection and K_c measurement for one finger's closing (paper §5.1, §6; docs/model.md §7).
+"""Contact detection and K_c measurement for one finger's closing (docs/model.md §7).
 
 Input is the ingested actuation table of one (log, finger): time, motor current and angle,
 and the filtered actuation torque T_a and actuator angle θ_a. The steps:

@@ -1,4 +1,4 @@
-"""From motor current and position to actuation torque T_a and actuator angle θ_a (docs/model.md §2).
+"""Motor current and position to actuation torque T_a and actuator angle θ_a (docs/model.md §2).
 
 Pure functions on numpy arrays with keyword-only options (no I/O, no state), so that ingest,
 calibrate, the estimator and a notebook all use the same arithmetic:

@@ -2,7 +2,7 @@
 
 - :mod:`~softcontact.sim.contact` — quasi-static contact with a rigid circle (docs/model.md §6).
 - :mod:`~softcontact.sim.drives` — current ramp and position servo with current limit.
-- :mod:`~softcontact.sim.sensor` — motor current and angle, noise and quantisation (docs/model.md §2).
+- :mod:`~softcontact.sim.sensor` — motor current and angle, noise, quantisation (docs/model.md §2).
 - :mod:`~softcontact.sim.writers` — CSV, MCAP-ROS 2, MCAP-JSON, labels.csv, truth.csv.
 - :mod:`~softcontact.sim.commands` — :func:`simulate_closing` and ``softcontact simulate``.
 """
