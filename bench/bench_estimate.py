@@ -194,22 +194,26 @@ def _speed(cfg: PipelineConfig) -> tuple[float, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small corpora (a smoke run)")
+    ap.add_argument("--only", default="", help="only the corpora whose label contains this")
+    ap.add_argument("--truth", action="store_true", help="also score with the true finger")
+    ap.add_argument("--n", type=int, default=0, help="logs per corpus (default 48; quick 16)")
     opts = ap.parse_args(argv)
-    n = 16 if opts.quick else 48
+    n = opts.n or (16 if opts.quick else 48)
+    effects = [e for e in EFFECTS if opts.only in e[0]]
     cfg = load_pipeline()
     print("== estimator on real-finger effects (simulate -> files -> ingest -> estimate -> report)")
     with tempfile.TemporaryDirectory(prefix="softcontact-bench-") as tmp:
         work = Path(tmp)
         jobs = [
             (cfg, work / f"c{k}", 2 * n if label == "nominal" else n, 900 + k, noise, eff)
-            for k, (label, eff, noise) in enumerate(EFFECTS)
+            for k, (label, eff, noise) in enumerate(effects)
         ]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=2) as pool:
             list(pool.map(_simulate, jobs))
         print(f"simulated {sum(j[2] for j in jobs)} logs in {time.perf_counter() - t0:.0f} s")
         print(HEADER)
-        for k, (label, _, _) in enumerate(EFFECTS):
+        for k, (label, _, _) in enumerate(effects):
             corpus = work / f"c{k}"
             before = _score(corpus, cfg, work / f"b{k}")
             cal, note = _calibrated(corpus, cfg, work / f"k{k}")
@@ -217,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
             print(_row(f"{label}: before", before))
             print(_row(f"{label}: after calibrate", after) + f"  {_verdict(label, after)}")
             print(f"{'':<34} calibrate: {note}")
+            if opts.truth:
+                true = load_pipeline(corpus / "true_pipeline.toml")
+                print(_row(f"{label}: true finger", _score(corpus, true, work / f"t{k}")))
     med, n_s = _speed(cfg)
     ok = med <= 0.005
     print(

@@ -73,9 +73,21 @@ FIT_RATE_HZ = 200.0
 #: The 1-D search grid of the lag time constant τ (s).
 TAU_GRID_S = (0.0, 0.01, 0.02, 0.035, 0.05, 0.07, 0.09, 0.12, 0.15, 0.2, 0.25, 0.32, 0.4, 0.5)
 TAU_MAX_S = 2.0
+#: The lag whose stop-return window (:data:`OPENING_STOP_LAGS` of it) the τ search leaves
+#: out for every τ it compares.
+TAU_SEARCH_MASK_S = 0.25
 #: Samples this close (s) to a change of the motion direction are left out of the residual
 #: (the friction step, smeared by the zero-phase filter).
 REVERSAL_GUARD_S = 0.06
+#: Below this |dθ_a/dt| (rad/s) the finger stands still; from it up to ingest's rest velocity
+#: it creeps and its friction is neither sliding nor static (left out of the residual).
+CREEP_BAND = (0.002,)
+#: While a damped finger opens, an elastic joint is driven back onto its stop: its static
+#: angle max(0, u_j) is already 0 but u_j < 0 still pulls it, so θ_a + τ·θ̇_a = S(T_a) does
+#: not hold until it lands. Those samples — from the opening's crossing of the breakaway
+#: angle times this margin, for this many lags — are left out at each τ tried.
+OPENING_STOP_MARGIN = 1.2
+OPENING_STOP_LAGS = 3.0
 #: Separation (in standard deviations) that makes a quantity "determined".
 SEPARATION_Z = 3.0
 #: A fitted compliance increment matches a joint within this |log(a_fit / a_design)|.
@@ -427,6 +439,11 @@ def prepare_log(name: str, df: pd.DataFrame, cfg: PipelineConfig) -> FitLog:
     theta = np.interp(grid, t, th)
     seg = segment_log(grid, theta, d)
     use = _use_mask(d, max(1, round(REVERSAL_GUARD_S / dt)))
+    # Creeping (a hold's creep dying out, the last of a return to rest): the friction there
+    # is passing from sliding to static, neither ±i_f nor 0. At a standstill it is taken as
+    # 0 and above the rest velocity as ±i_f; samples between are left out.
+    creeping = (np.abs(vel) > CREEP_BAND[0]) & (np.abs(vel) < ing.rest_velocity_rad_s)
+    use &= ~(creeping & (seg.phase != PHASE_REST))
     return FitLog(name, dt, np.interp(grid, t, cur), theta, vel, d, use, seg)
 
 
@@ -621,19 +638,28 @@ def search_tau(
     logs: list[FitLog],
     spec: FreeFingerSpec,
     f_scale: float,
-) -> tuple[TauSearch, ModelFit]:
+) -> tuple[TauSearch, ModelFit, list[FitLog]]:
     """The 1-D search over τ (:data:`TAU_GRID_S`), the other parameters solved at each τ
     from the same start ``x0`` (warm starts can carry a wrong minimum along the grid).
-    Returns the search and the best fit (τ fixed)."""
+
+    The opening's return onto the stops is left out (:func:`_without_stop_return`) over
+    the window of the longest lag :data:`TAU_SEARCH_MASK_S`, the same samples for every τ;
+    the best fit is then redone with the window of its own τ. Returns the search, that fit
+    (τ fixed) and the logs masked for its τ.
+    """
+    searched = [_without_stop_return(log, spec, TAU_SEARCH_MASK_S) for log in logs]
     costs, best = [], None
     for tau in TAU_GRID_S:
         lay = replace(layout, tau_free=False, tau_fixed=tau)
-        fit = fit_model(lay, x0, logs, spec, f_scale, with_cov=False, max_nfev=60)
+        fit = fit_model(lay, x0, searched, spec, f_scale, with_cov=False, max_nfev=60)
         costs.append(fit.cost)
         if best is None or fit.cost < best.cost:
             best = fit
     assert best is not None
-    return TauSearch(TAU_GRID_S, tuple(costs), best.layout.tau_fixed), best
+    tau = best.layout.tau_fixed
+    masked = [_without_stop_return(log, spec, tau) for log in logs]
+    best = fit_model(best.layout, best.x, masked, spec, f_scale, with_cov=False, max_nfev=60)
+    return TauSearch(TAU_GRID_S, tuple(costs), tau), best, masked
 
 
 def _free_tau(fit: ModelFit, spec: FreeFingerSpec) -> FloatArray:
@@ -969,6 +995,27 @@ def _robust_scale(fit: ModelFit, logs: list[FitLog], spec: FreeFingerSpec) -> fl
     return max(3.0 * 1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
 
 
+def _without_stop_return(log: FitLog, spec: FreeFingerSpec, tau_s: float) -> FitLog:
+    """``log`` with the opening samples where a damped joint is still returning to its stop
+    left out of the residual: from the first opening sample below the breakaway angle (times
+    :data:`OPENING_STOP_MARGIN`, plus one lag's motion) for :data:`OPENING_STOP_LAGS` lags."""
+    x, k, th0 = spec.transmission, spec.stiffness_nmm_per_rad, spec.preload_rad
+    t_break = float(np.max(k * th0 / x, initial=0.0))
+    theta_break = spec.flexure_compliance * t_break + float(
+        np.sum(np.maximum(x * x * t_break / k - x * th0, 0.0))
+    )
+    # The joints reach their static stop angle one lag's motion before θ_a does.
+    lead = OPENING_STOP_MARGIN * theta_break + tau_s * np.abs(log.velocity_rad_s)
+    after_top = np.arange(log.theta_a_rad.size) > int(np.argmax(log.theta_a_rad))
+    below = (log.segments.phase == PHASE_OPENING) & after_top & (log.theta_a_rad < lead)
+    start = np.flatnonzero(below & ~np.roll(below, 1))
+    n = int(np.ceil(OPENING_STOP_LAGS * tau_s / log.dt_s))
+    use = log.use.copy()
+    for i in start:
+        use[i : i + n] = False
+    return replace(log, use=use)
+
+
 def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     """Fit the finger jointly to the logs (shared finger and friction, a current offset per
     log) and say what the data could not determine.
@@ -983,7 +1030,7 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     opening = any(log.segments.has_opening for log in logs)
     mode = "common" if spec.names else "none"
     lay = Layout(mode, len(logs), opening, False, 0.0)
-    _, best = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), logs, spec, 0.5)
+    _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), logs, spec, 0.5)
     f_scale = _robust_scale(best, logs, spec)
     common = fit_model(replace(lay, tau_free=True), _free_tau(best, spec), logs, spec, f_scale)
     if spec.names:

@@ -77,9 +77,13 @@ def test_nominal_finger_common_scale_only(tmp):
 
 
 def test_springs_and_preloads_off_nominal_are_fitted_per_joint(tmp):
+    """Every joint is determined. This finger has no lag; with the opening's return onto the
+    stops left out, a lag of ~10 ms cannot be told from none: τ may be reported as not
+    determined (left at its nominal 0, the truth), but nothing else."""
     ident, truth = _identified("springs", tmp)
     assert_finger(ident, truth, joints=True)
-    assert not ident.undetermined
+    assert all(note.startswith("lag τ") for note in ident.undetermined), ident.undetermined
+    assert ident.tau_s.value == pytest.approx(truth.tau, abs=TOL["tau"])
 
 
 def test_efficiency_off_by_ten_percent(tmp):
