@@ -981,13 +981,41 @@ def _nominal(logs: list[FitLog], spec: FreeFingerSpec) -> Params:
 
 
 def _refit(
-    fit: ModelFit, layout: Layout, logs: list[FitLog], spec: FreeFingerSpec, f_scale: float
+    fit: ModelFit,
+    layout: Layout,
+    logs: list[FitLog],
+    spec: FreeFingerSpec,
+    f_scale: float,
+    *,
+    max_nfev: int = 200,
 ) -> ModelFit:
     """``fit`` again under another layout (τ fixed or freed), keeping its notes."""
     names = fit.layout.names(spec)
     q_s = (fit.x[names.index("q")], fit.x[names.index("s")]) if "q" in names else (1.0, 1.0)
     x0 = _pack(layout, fit.params(spec), spec, q_s)
-    return replace(fit_model(layout, x0, logs, spec, f_scale), notes=fit.notes)
+    cov = max_nfev >= 200
+    refit = fit_model(layout, x0, logs, spec, f_scale, with_cov=cov, max_nfev=max_nfev)
+    return replace(refit, notes=fit.notes)
+
+
+def _retune_tau(
+    fit: ModelFit, raw: list[FitLog], spec: FreeFingerSpec, f_scale: float
+) -> tuple[ModelFit, list[FitLog]]:
+    """The τ search again under the chosen model's layout: a common-scale fit that misses
+    separate breakaways takes their spread for lag rounding; the per-joint model does not.
+    Each τ of :data:`TAU_GRID_S` is fitted from ``fit`` with τ fixed (same stop-return mask
+    for all), then the best is refined with τ free on the logs masked for its τ."""
+    searched = [_without_stop_return(log, spec, TAU_SEARCH_MASK_S) for log in raw]
+    best = None
+    for tau in TAU_GRID_S:
+        lay = replace(fit.layout, tau_free=False, tau_fixed=tau)
+        trial = _refit(replace(fit, x=fit.x), lay, searched, spec, f_scale, max_nfev=60)
+        if best is None or trial.cost < best.cost:
+            best = trial
+    assert best is not None
+    masked = [_without_stop_return(log, spec, best.layout.tau_fixed) for log in raw]
+    tuned = _refit(best, replace(best.layout, tau_free=True), masked, spec, f_scale)
+    return replace(tuned, notes=fit.notes), masked
 
 
 def _robust_scale(fit: ModelFit, logs: list[FitLog], spec: FreeFingerSpec) -> float:
@@ -1030,12 +1058,14 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     opening = any(log.segments.has_opening for log in logs)
     mode = "common" if spec.names else "none"
     lay = Layout(mode, len(logs), opening, False, 0.0)
-    _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), logs, spec, 0.5)
+    raw = logs
+    _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), raw, spec, 0.5)
     f_scale = _robust_scale(best, logs, spec)
     common = fit_model(replace(lay, tau_free=True), _free_tau(best, spec), logs, spec, f_scale)
     if spec.names:
         joints = fit_joints(common, logs, spec, f_scale) if len(spec.names) > 1 else None
         chosen = choose_model(common, joints, logs, spec, f_scale)
+        chosen, logs = _retune_tau(chosen, raw, spec, f_scale)
     else:
         chosen = common
     notes = [] if opening else ["opening friction: no log opens the finger; left at nominal"]
