@@ -297,8 +297,9 @@ TRUTH_NUMERIC = ("t_contact_s", "ta_contact_nmm")
 def read_truth(path: Path) -> pd.DataFrame | None:
     """Read the simulator's ``truth.csv`` if it exists; None when it does not.
 
-    Only ``log_id``, ``finger`` and the numeric columns ``t_contact_s`` and
-    ``ta_contact_nmm`` (each optional; empty cells are NaN) are used.
+    Only ``log_id``, ``finger``, the numeric columns ``t_contact_s`` and ``ta_contact_nmm``
+    (each optional; empty cells are NaN) and ``contact_mode`` (optional; ``sliding`` or
+    ``sticking``, empty: none) are used.
 
     Raises
     ------
@@ -334,6 +335,15 @@ def read_truth(path: Path) -> pd.DataFrame | None:
             i = int(np.flatnonzero(bad)[0])
             raise InputError(f"{path}: line {i + 2}: {col} must be a number, got {txt[i]!r}")
         out[col] = num.astype(float)
+    mode = raw["contact_mode"].str.strip() if "contact_mode" in raw.columns else None
+    if mode is not None:
+        bad = ~mode.isin(["", "sliding", "sticking"])
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"{path}: line {i + 2}: contact_mode must be sliding or sticking, got {mode[i]!r}"
+            )
+    out["contact_mode"] = mode.where(mode != "", None) if mode is not None else None
     dup = out.duplicated(["log_id", "finger"])
     if dup.any():
         i = int(np.flatnonzero(dup)[0])

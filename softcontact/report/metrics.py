@@ -110,6 +110,7 @@ PER_LOG = pa.schema(
         ("position_fraction", pa.float64()),
         ("dip_position", pa.string()),
         ("confidence", pa.float64()),
+        ("contact_mode", pa.string()),
         ("status", pa.string()),
         ("message", pa.string()),
         ("kc_label_model_nmm_per_rad", pa.float64()),  # the model at the label (this report)
@@ -118,6 +119,7 @@ PER_LOG = pa.schema(
         ("dt_contact_s", pa.float64()),
         ("true_ta_contact_nmm", pa.float64()),
         ("dta_contact_nmm", pa.float64()),
+        ("true_contact_mode", pa.string()),  # the simulator's, at first contact
         ("detection_correct", pa.bool_()),  # null when not in the detection group
         ("phalanx_correct", pa.bool_()),  # null when not in the phalanx group
         ("dip_correct", pa.bool_()),  # null when not in the DIP position group
@@ -137,6 +139,7 @@ _EST_COLS = (
     "position_fraction",
     "dip_position",
     "confidence",
+    "contact_mode",
     "status",
     "message",
 )
@@ -150,6 +153,10 @@ DEFINITIONS = {
     ),
     ("success", "phalanx", "end_to_end_rate"): (
         "all true contacts, detected with the right phalanx (misses count as wrong)"
+    ),
+    ("success", "contact_mode", "success_rate"): (
+        "detected true contacts whose contact_mode (sliding/sticking) is the simulator's at "
+        "first contact (truth.csv)"
     ),
     ("success", "dip_position", "success_rate"): (
         "true DIP contacts detected and called DIP, with the right A/B position"
@@ -297,12 +304,20 @@ def per_log_table(
     # truth (simulator): contact time and torque
     if truth is not None and len(truth):
         tr = truth.rename(
-            columns={"t_contact_s": "true_t_contact_s", "ta_contact_nmm": "true_ta_contact_nmm"}
-        )[["log_id", "finger", "true_t_contact_s", "true_ta_contact_nmm"]]
-        df = df.merge(tr, on=["log_id", "finger"], how="left", sort=False)
+            columns={
+                "t_contact_s": "true_t_contact_s",
+                "ta_contact_nmm": "true_ta_contact_nmm",
+                "contact_mode": "true_contact_mode",
+            }
+        )
+        if "true_contact_mode" not in tr.columns:
+            tr["true_contact_mode"] = None
+        cols = ["log_id", "finger", "true_t_contact_s", "true_ta_contact_nmm", "true_contact_mode"]
+        df = df.merge(tr[cols], on=["log_id", "finger"], how="left", sort=False)
     else:
         df["true_t_contact_s"] = np.nan
         df["true_ta_contact_nmm"] = np.nan
+        df["true_contact_mode"] = None
     true_contact = pd.array(df["true_contact"], dtype="boolean")
     with_truth = in_kc  # detected true contacts
     df["dt_contact_s"] = np.where(
@@ -417,6 +432,10 @@ def summary_table(per_log: pd.DataFrame) -> pd.DataFrame:
         for ph in ("MCP", "PIP", "DIP"):
             sel = ph_in & (per_log["true_phalanx"] == ph).to_numpy()
             add("success", f"phalanx.{ph}", "success_rate", *_rate(ph_ok, sel), "1")
+        mode_in = ph_in & per_log["true_contact_mode"].notna().to_numpy()
+        mode_ok = (per_log["contact_mode"] == per_log["true_contact_mode"]).to_numpy(dtype=bool)
+        if mode_in.any():
+            add("success", "contact_mode", "success_rate", *_rate(mode_ok, mode_in), "1")
 
         det, _ = _bool(per_log["contact_detected"])
         add("detection", "true_contact", "detected_rate", *_rate(det, both & tc), "1")

@@ -156,7 +156,7 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
 
     labels = root / "labels.csv"
     lines = ["log_id,finger,contact,link,phalanx,position_fraction,dip_position"]
-    truth_lines = ["log_id,finger,t_contact_s,ta_contact_nmm"]
+    truth_lines = ["log_id,finger,t_contact_s,ta_contact_nmm,contact_mode"]
     for c in cases:
         if not c.labelled:
             continue
@@ -166,10 +166,12 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
                 f"{true_dip(c) or ''}"
             )
             t_c = 1000.0 + 0.5 + c.ta_contact_nmm / 4.0
-            truth_lines.append(f"{c.log_id},{c.finger},{t_c!r},{c.ta_contact_nmm!r}")
+            # The estimates all say sliding; the truth says sticking for the DIP-B contacts.
+            mode = "sticking" if true_dip(c) == "B" else "sliding"
+            truth_lines.append(f"{c.log_id},{c.finger},{t_c!r},{c.ta_contact_nmm!r},{mode}")
         else:
             lines.append(f"{c.log_id},{c.finger},false,,none,,")
-            truth_lines.append(f"{c.log_id},{c.finger},,")
+            truth_lines.append(f"{c.log_id},{c.finger},,,")
     labels.write_text("\n".join(lines) + "\n")
     if truth:
         (root / "truth.csv").write_text("\n".join(truth_lines) + "\n")

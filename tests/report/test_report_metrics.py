@@ -57,6 +57,14 @@ def test_success_rates_by_hand(summary):
         assert (r["count"], r["n"]) == (k, n)
 
 
+def test_contact_mode_agreement_by_hand(summary):
+    """Detected true contacts c01–c07 (7); truth says sticking for the two DIP-B ones (c06,
+    c07), every estimate says sliding: 5 of 7 agree."""
+    r = _get(summary, "success", "contact_mode", "success_rate")
+    assert (r["count"], r["n"]) == (5, 7)
+    assert r["value"] == pytest.approx(5 / 7)
+
+
 def test_detection_and_false_alarms(summary):
     r = _get(summary, "detection", "no_contact", "false_alarm_rate")
     assert (r["count"], r["n"], r["value"]) == (1, 2, 0.5)
