@@ -58,6 +58,8 @@ def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
         model,
     )
     s = metrics.summary_table(per_log).set_index(["section", "group", "metric"])
+    wrong = per_log["verdict"].isin(["wrong phalanx", "wrong DIP position", "false alarm"])
+    confident_wrong = int((wrong & (per_log["status"] == "ok")).sum())
 
     def get(sec: str, grp: str, met: str, col: str = "value") -> float:
         try:
@@ -81,6 +83,8 @@ def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
         },
         "kc_rel_mae": get("kc", "all", "rel_mae"),
         "ambiguous": get("outcome", "ambiguous", "count"),
+        "confident_wrong": confident_wrong,
+        "contact_mode": get("success", "contact_mode", "success_rate"),
         "estimate_s": time.perf_counter() - t0,
         "compute_s": float(res.summary.get("compute_s", float("nan"))),
     }
@@ -108,13 +112,23 @@ def _row(label: str, r: dict[str, float]) -> str:
         f"{label:<34} {int(r['n']):>4} {r['detection']:>7.1%} "
         f"{_i(r['false_alarms']):>3}/{_i(r['no_contact_n']):<3} {r['phalanx']:>7.1%} "
         f"{r['dip_ab']:>7.1%} {r['median_dt_ms']:>7.1f} {r['kc_all_mae']:>8.2f} "
-        f"{r['kc_rel_mae']:>6.1%} {_i(r['ambiguous']):>5}"
+        f"{r['kc_rel_mae']:>6.1%} {_i(r['ambiguous']):>5} {_i(r['confident_wrong']):>5} "
+        f"{r['contact_mode']:>6.1%}"
     )
 
 
 HEADER = (
     f"{'corpus':<34} {'n':>4} {'detect':>7} {'FA':>7} {'phalanx':>7} {'DIP A/B':>7} "
-    f"{'|dt| ms':>7} {'K_c MAE':>8} {'rel':>6} {'ambig':>5}"
+    f"{'|dt| ms':>7} {'K_c MAE':>8} {'rel':>6} {'ambig':>5} {'wrong':>5} {'mode':>6}"
+)
+LEGEND = (
+    "detect: true contacts found; FA: false alarms / closings without contact; phalanx and\n"
+    "DIP A/B: right calls among detected true (DIP) contacts; |dt|: median contact-time error;\n"
+    "K_c MAE: |measured - model at the label| (N·mm/rad) and relative; ambig: calls flagged\n"
+    "ambiguous; wrong: wrong calls with status ok (confident and wrong); mode: contact_mode\n"
+    "equal to the simulator's at first contact. Rows: 'before' with the shipped nominal\n"
+    "pipeline, 'after calibrate' with the file `calibrate` writes from the corpus's first free\n"
+    "closing, 'true finger' with the simulator's own true_pipeline.toml (the estimator alone)."
 )
 
 #: (label, simulate effects, noise mA); every corpus also writes one free closing.
@@ -195,23 +209,23 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small corpora (a smoke run)")
     ap.add_argument("--only", default="", help="only the corpora whose label contains this")
-    ap.add_argument("--truth", action="store_true", help="also score with the true finger")
     ap.add_argument("--n", type=int, default=0, help="logs per corpus (default 48; quick 16)")
     opts = ap.parse_args(argv)
-    n = opts.n or (16 if opts.quick else 48)
+    n = opts.n or (16 if opts.quick else 96)
     effects = [e for e in EFFECTS if opts.only in e[0]]
     cfg = load_pipeline()
     print("== estimator on real-finger effects (simulate -> files -> ingest -> estimate -> report)")
     with tempfile.TemporaryDirectory(prefix="softcontact-bench-") as tmp:
         work = Path(tmp)
         jobs = [
-            (cfg, work / f"c{k}", 2 * n if label == "nominal" else n, 900 + k, noise, eff)
+            (cfg, work / f"c{k}", n, 900 + k, noise, eff)
             for k, (label, eff, noise) in enumerate(effects)
         ]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=2) as pool:
             list(pool.map(_simulate, jobs))
         print(f"simulated {sum(j[2] for j in jobs)} logs in {time.perf_counter() - t0:.0f} s")
+        print(LEGEND)
         print(HEADER)
         for k, (label, _, _) in enumerate(effects):
             corpus = work / f"c{k}"
@@ -221,9 +235,8 @@ def main(argv: list[str] | None = None) -> int:
             print(_row(f"{label}: before", before))
             print(_row(f"{label}: after calibrate", after) + f"  {_verdict(label, after)}")
             print(f"{'':<34} calibrate: {note}")
-            if opts.truth:
-                true = load_pipeline(corpus / "true_pipeline.toml")
-                print(_row(f"{label}: true finger", _score(corpus, true, work / f"t{k}")))
+            true = load_pipeline(corpus / "true_pipeline.toml")
+            print(_row(f"{label}: true finger", _score(corpus, true, work / f"t{k}")))
     med, n_s = _speed(cfg)
     ok = med <= 0.005
     print(

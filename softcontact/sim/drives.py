@@ -11,9 +11,7 @@ QuasiStaticCurve`) into a time series T_a(t), θ_a(t) as a controller would run 
   position stalls and the current stays at the limit (the gearhead's static friction holds
   the difference), until the end of the hold.
 
-:func:`current_ramp` and :func:`position_servo` keep an optional first-order lag of θ_a behind
-the quasi-static angle (lag·dθ_a/dt = θ_qs(T_a) − θ_a), which bends the torque at the
-quasi-static contact angle; the simulator itself no longer uses it with a lag: a damped or
+:func:`current_ramp` and :func:`position_servo` are the quasi-static finger. A damped or
 frictional finger is simulated in time by :mod:`~softcontact.sim.dynamics` and sampled by
 :func:`dynamic_series`, where contact begins when the lagged finger touches.
 
@@ -29,7 +27,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import lfilter
 
 from softcontact.errors import ModelError
 from softcontact.sim.contact import QuasiStaticCurve
@@ -103,8 +100,8 @@ def motion_duration(
     raise ModelError(f"unknown drive {drive!r}; expected one of {', '.join(DRIVES)}")
 
 
-def _internal_grid(t_end: float, lag_s: float) -> FloatArray:
-    dt = 1e-3 if lag_s <= 0 else min(1e-3, lag_s / 50.0)
+def _internal_grid(t_end: float) -> FloatArray:
+    dt = 1e-3
     return np.arange(0.0, t_end + 2 * dt, dt)
 
 
@@ -135,7 +132,6 @@ def current_ramp(
     rate_nmm_per_s: float,
     final_ta_nmm: float,
     rest_s: float,
-    lag_s: float = 0.0,
     sign_velocity_rad_s: float = 0.005,
 ) -> DriveSeries:
     """Torque-controlled closing: T_a = rate·(t − rest) up to ``final_ta_nmm``, then held.
@@ -146,34 +142,24 @@ def current_ramp(
     t_s : (k,) sample times since the start of the rest lead-in, s.
     rate_nmm_per_s, final_ta_nmm : ramp rate (N·mm/s) and final torque (N·mm).
     rest_s : rest lead-in before the ramp, s.
-    lag_s : first-order lag of θ_a behind θ_qs(T_a), s (0: quasi-static).
     sign_velocity_rad_s : |dθ_a/dt| scale of the smooth friction sign, rad/s.
     """
     t = np.asarray(t_s, dtype=float)
     if final_ta_nmm > curve.ta_nmm[-1] + 1e-9:
         raise ModelError(f"final torque {final_ta_nmm} beyond the closing curve")
     t_end_motion = rest_s + final_ta_nmm / rate_nmm_per_s
-    tg = _internal_grid(max(float(t.max(initial=0.0)), t_end_motion) + 1e-3, lag_s)
+    tg = _internal_grid(max(float(t.max(initial=0.0)), t_end_motion) + 1e-3)
     ta_g = np.clip(rate_nmm_per_s * (tg - rest_s), 0.0, final_ta_nmm)
-    th_qs = curve.theta_a_at(ta_g)
-    if lag_s > 0:
-        a = np.exp(-(tg[1] - tg[0]) / lag_s)
-        th_g = lfilter([1.0 - a], [1.0, -a], th_qs, zi=[a * th_qs[0]])[0]
-    else:
-        th_g = th_qs
-    v_g = np.gradient(th_g, tg)
-    t_c, ta_c, th_c = _contact_instant(curve, tg, th_g, ta_g)
+    t_c, ta_c, th_c = _contact_instant(curve, tg, curve.theta_a_at(ta_g), ta_g)
     ta = np.clip(rate_nmm_per_s * (t - rest_s), 0.0, final_ta_nmm)
-    theta = np.interp(t, tg, th_g) if lag_s > 0 else curve.theta_a_at(ta)
-    v = np.interp(t, tg, v_g)
+    theta = curve.theta_a_at(ta)
     moving = (t > rest_s) & (t < t_end_motion)
-    if lag_s <= 0:
-        # exact slope of the piecewise-linear curve while ramping
-        d = 1e-7
-        slope = (curve.theta_a_at(ta + d) - curve.theta_a_at(np.maximum(ta - d, 0.0))) / (
-            ta + d - np.maximum(ta - d, 0.0)
-        )
-        v = np.where(moving, slope * rate_nmm_per_s, 0.0)
+    # exact slope of the piecewise-linear curve while ramping
+    d = 1e-7
+    slope = (curve.theta_a_at(ta + d) - curve.theta_a_at(np.maximum(ta - d, 0.0))) / (
+        ta + d - np.maximum(ta - d, 0.0)
+    )
+    v = np.where(moving, slope * rate_nmm_per_s, 0.0)
     return DriveSeries(
         t_s=t,
         ta_nmm=ta,
@@ -198,14 +184,13 @@ def position_servo(
     ta_limit_nmm: float,
     theta_target_rad: float,
     rest_s: float,
-    lag_s: float = 0.0,
     sign_velocity_rad_s: float = 0.005,
 ) -> DriveSeries:
     """Constant-speed position servo with a current limit.
 
     θ_a = speed·(t − rest) until the target ``theta_target_rad`` or until the torque the
     finger needs reaches ``ta_limit_nmm`` (the current limit less the friction current); then
-    the position stalls (with a lag it creeps on to θ_qs(T_limit) at T_a = T_limit).
+    the position stalls.
 
     Parameters
     ----------
@@ -215,29 +200,20 @@ def position_servo(
     ta_limit_nmm : actuation torque at the current limit while moving, N·mm.
     theta_target_rad : commanded final θ_a, rad.
     rest_s : rest lead-in, s.
-    lag_s : first-order lag (finger damping), s.
     sign_velocity_rad_s : |dθ_a/dt| scale of the smooth friction sign, rad/s.
     """
     t = np.asarray(t_s, dtype=float)
     th_stall = float(curve.theta_a_at(ta_limit_nmm))
     if ta_limit_nmm > curve.ta_nmm[-1] + 1e-9 and theta_target_rad > curve.theta_a_rad[-1]:
         raise ModelError(f"current-limit torque {ta_limit_nmm} beyond the closing curve")
-    lead = lag_s * speed_rad_s  # θ_qs runs ahead of θ_a by lag·speed while moving
-    stalled = th_stall - lead < theta_target_rad
-    th_stop = th_stall - lead if stalled else theta_target_rad
-    th_stop = max(th_stop, 0.0)
+    stalled = th_stall < theta_target_rad
+    th_stop = max(th_stall if stalled else theta_target_rad, 0.0)
     t_stop = rest_s + th_stop / speed_rad_s
     tr = t - rest_s
     moving = (tr > 0) & (t < t_stop)
     theta = np.clip(speed_rad_s * tr, 0.0, th_stop)
-    if stalled and lag_s > 0:
-        after = t >= t_stop
-        creep = th_stall - (th_stall - th_stop) * np.exp(-np.maximum(t - t_stop, 0.0) / lag_s)
-        theta = np.where(after, creep, theta)
     v = np.where(moving, speed_rad_s, 0.0)
-    if stalled and lag_s > 0:
-        v = np.where(t >= t_stop, (th_stall - theta) / lag_s, v)
-    ta = curve.ta_at(theta + lag_s * v)
+    ta = curve.ta_at(theta)
     if stalled:
         ta = np.where(t >= t_stop, ta_limit_nmm, ta)
     sign = _sign(v, sign_velocity_rad_s)
@@ -248,10 +224,7 @@ def position_servo(
         th_c = float(curve.theta_a_at(curve.ta_contact_nmm))
         if th_c <= th_stop:
             t_c = rest_s + th_c / speed_rad_s
-            ta_c = float(curve.ta_at(th_c + lead))
-        elif stalled and lag_s > 0 and th_c < th_stall:  # touched while creeping
-            t_c = t_stop - lag_s * float(np.log((th_stall - th_c) / (th_stall - th_stop)))
-            ta_c = float(ta_limit_nmm)
+            ta_c = float(curve.ta_at(th_c))
         else:
             t_c = ta_c = th_c = float("nan")
     else:
