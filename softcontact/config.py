@@ -226,6 +226,10 @@ class EstimateConfig:
     #: slips on the friction-cone edge elsewhere. ``[0.0]`` is the paper's frictionless
     #: contact alone.
     friction_coefficients: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6)
+    #: Prior weight of each of ``friction_coefficients`` (normalised; [] = equal weights).
+    #: The default gives the paper's frictionless contact a third and spreads the rest over
+    #: μ 0.15–0.6 (the README's benchmark compares the choices).
+    friction_prior: tuple[float, ...] = (2.0, 1.0, 1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -517,6 +521,24 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
     if cfg.actuator.efficiency > 1:
         raise ConfigError(
             f"must be <= 1, got {cfg.actuator.efficiency}", source=source, key="actuator.efficiency"
+        )
+    e = cfg.estimate
+    if e.friction_prior and (
+        len(e.friction_prior) != len(e.friction_coefficients)
+        or any(not w >= 0 for w in e.friction_prior)
+        or sum(e.friction_prior) <= 0
+    ):
+        raise ConfigError(
+            f"needs one weight >= 0 per friction coefficient ({len(e.friction_coefficients)}), "
+            f"not all 0; got {list(e.friction_prior)}",
+            source=source,
+            key="estimate.friction_prior",
+        )
+    if not e.friction_coefficients or any(not m >= 0 for m in e.friction_coefficients):
+        raise ConfigError(
+            f"needs at least one coefficient, each >= 0; got {list(e.friction_coefficients)}",
+            source=source,
+            key="estimate.friction_coefficients",
         )
     if cfg.ingest.filter_order > 8:
         raise ConfigError(

@@ -486,6 +486,7 @@ def classify_kc(
     grid_sticking: NDArray[np.float64] | None = None,
     friction_ratio: NDArray[np.float64] | None = None,
     friction_hypotheses: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None,
+    friction_prior: Sequence[float] = (),
 ) -> Classification:
     """Posterior over contact modes, phalanges, best link and fraction for a measured K_c.
 
@@ -506,19 +507,23 @@ def classify_kc(
         ``ta_lookup_nmm`` if already known (:meth:`KcTable.at_sticking`); else computed.
     friction_hypotheses : (K_c, sticks), each (nμ, n_links, nf), from
         :meth:`KcTable.at_friction`: instead of ``modes``, weigh a contact with each
-        tabulated friction coefficient μ (uniform prior over them), sticking where its
-        friction ratio allows and slipping on the friction-cone edge elsewhere.
-        ``p_sticking`` is then the posterior mass of the sticking points.
+        tabulated friction coefficient μ, sticking where its friction ratio allows and
+        slipping on the friction-cone edge elsewhere. ``p_sticking`` is then the posterior
+        mass of the sticking points.
+    friction_prior : prior weight of each friction hypothesis (normalised; empty: equal).
     """
     fr = DEFAULT_FRACTIONS if fractions is None else np.asarray(fractions, dtype=float)
     if friction_hypotheses is not None:
         kc_grid = np.asarray(friction_hypotheses[0], dtype=float)
         sticks = np.asarray(friction_hypotheses[1], dtype=bool)
         modes = tuple("sliding" for _ in range(kc_grid.shape[0]))
-        logw = _log_prior(model, fr, modes, np.zeros_like(kc_grid), 0.0, math.inf) - np.log(
-            kc_grid.shape[0]
-        )
-        logw = np.where(np.isfinite(kc_grid), logw, -np.inf)
+        w = np.asarray(friction_prior, dtype=float) if len(friction_prior) else np.ones(len(modes))
+        if w.shape != (len(modes),) or not np.all(w >= 0) or w.sum() <= 0:
+            raise ModelError(f"friction_prior needs {len(modes)} weights >= 0, got {w}")
+        with np.errstate(divide="ignore"):
+            log_mu = np.log(w / w.sum())[:, None, None]
+        logw = _log_prior(model, fr, ("sliding",), np.zeros_like(kc_grid[:1]), 0.0, math.inf)
+        logw = np.where(np.isfinite(kc_grid), logw + log_mu, -np.inf)
     else:
         modes = tuple(modes)
         kc_grid, ratio = _mode_grids(

@@ -561,7 +561,10 @@ def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:
     """The contact hypotheses K_c is weighed under: the tabulated friction coefficients, or
     the frictionless contact alone."""
     if ctx.kc_table.friction_coefficients:
-        return {"friction_hypotheses": ctx.kc_table.at_friction(ta_nmm)}
+        return {
+            "friction_hypotheses": ctx.kc_table.at_friction(ta_nmm),
+            "friction_prior": ctx.settings.friction_prior,
+        }
     return {"modes": ("sliding",)}
 
 

@@ -125,16 +125,6 @@ def _lagged(lag_s):
 
 ALL = [NONE, MCP, PIP5, PIP6, DIP_A, DIP_B]
 
-FRICTION_AB = (
-    "classify.py friction hypotheses: with μ unknown in 0-0.6 a frictionless DIP contact at "
-    "0.3 or 0.85 of the link is also a contact with friction nearer the middle; p(A/B) "
-    "falls to 0.59-0.64 and the right call comes out 'ambiguous' instead of 'ok'"
-)
-FRICTION_8MA = (
-    "classify.py friction hypotheses: at 8 mA a frictionless DIP-A contact (K_c 28 ± 5) is "
-    "as well explained by a sticking PIP contact (K_c 23-27): called PIP, flagged ambiguous"
-)
-
 
 @pytest.mark.parametrize("drive", DRIVES)
 @pytest.mark.parametrize("case", ALL, ids=lambda c: f"link{c[0]}")
@@ -146,11 +136,9 @@ def test_noise_0p5ma_everything_right(drive, case):
 
 @pytest.mark.parametrize("drive", DRIVES)
 @pytest.mark.parametrize("case", ALL, ids=lambda c: f"link{c[0]}")
-def test_noise_2ma_default(request, drive, case):
+def test_noise_2ma_default(drive, case):
     """Default noise: every contact found on time; PIP and DIP named (A/B too); the MCP,
     3 % from the PIP range in K_c, named or called ambiguous, never confidently wrong."""
-    if case is DIP_B and drive == "ramp":
-        request.applymarker(pytest.mark.xfail(strict=True, reason=FRICTION_AB))
     for seed in (0, 1, 2):
         e, tr = _sim(case, drive, noise_a=0.002, seed=seed)
         if case in (NONE, PIP5, PIP6, DIP_A, DIP_B):
@@ -189,11 +177,9 @@ def test_noise_4ma_weak_contacts_found_honestly(drive):
 
 
 @pytest.mark.parametrize("drive", DRIVES)
-def test_noise_8ma_dip_still_found(request, drive):
+def test_noise_8ma_dip_still_found(drive):
     """At 8 mA (≈1 N·mm of T_a per sample) the DIP phalanx (K_c ≥ 3× the preshaping
     stiffness) is still found and named, and no closing without contact gets one."""
-    if drive == "servo":
-        request.applymarker(pytest.mark.xfail(strict=True, reason=FRICTION_8MA))
     for seed in (0, 1, 2):
         for case in (NONE, DIP_A, DIP_B):
             e, tr = _sim(case, drive, noise_a=0.008, seed=seed)
@@ -253,9 +239,7 @@ def test_efficiency_10pct_off(efficiency, case):
 
 
 @pytest.mark.parametrize("drive", DRIVES)
-def test_sample_rate_5khz(request, drive):
-    if drive == "servo":
-        request.applymarker(pytest.mark.xfail(strict=True, reason=FRICTION_AB))
+def test_sample_rate_5khz(drive):
     for case in (NONE, MCP, PIP5, DIP_A, DIP_B):
         e, tr = _sim(case, drive, seed=5, sample_rate_hz=5000.0)
         if case is MCP:
