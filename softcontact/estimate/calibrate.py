@@ -7,156 +7,26 @@ the elastic joints' springs and preloads as far as the free path separates them,
 its SD) and writes a copy of the pipeline with the identified values (comments kept), leaving
 what the data could not determine at its nominal value. Convention: the flexures' stiffness
 is held at design (η and an overall stiffness scale are confounded).
-
-:func:`fit_calibration` below is the older closing-only quick fit (efficiency, friction and a
-preload scale), kept for the benchmark.
-
-The quick fit:
-
-The paper (§6.4) calibrates an "actuated efficiency" by hand against a full closing with no
-contact. Here it is a least-squares fit. In the all-joints-turning stage the free model is
-linear, T_a = K_t·(θ_a + P) with K_t = 1/Σ X_j²/k_j and P = Σ_elastic X_j θ_j0 (docs/model.md §3),
-and the motor current is (docs/model.md §2, inverted)
-
-    i = T_a / G + i_f·sgn(φ̇) + i_0,     G = N·η·k_M·(r_1/r_s),
-
-so with α = K_t/G the moving samples obey i = α·θ_a + α·P + i_f·s + i_0 and the rest samples
-i = i_0 (a current-sensor offset). That is linear in (α, i_f, i_0). When the log also opens
-the finger (s = −1), the friction and the preload offset separate, so the preload scale
-p (P → p·P, every elastic preload scaled alike) is fitted too: i = α·θ_a + γ + i_f·s + i_0
-with γ = α·p·P. Samples in the preload-overcoming stage are left out: there T_a is so steep
-in θ_a that a small position error would dominate.
 """
 
 from __future__ import annotations
 
-import math
 import re
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from softcontact.config import PipelineConfig, pipeline_from_dict
-from softcontact.errors import InputError, UsageError
+from softcontact.errors import UsageError
 from softcontact.estimate.identify import FreeFingerSpec, Identification, identify, prepare_log
 from softcontact.io.atomic import atomic_file
-from softcontact.model import FingerModel, actuator_angle, breakaway_torques, tangent_stiffness
 from softcontact.results import CommandResult
 
 __all__ = [
-    "CalibrationFit",
-    "fit_calibration",
     "run_calibrate",
     "updated_pipeline_text",
     "write_calibrated_pipeline",
 ]
-
-
-@dataclass(frozen=True)
-class CalibrationFit:
-    efficiency: float
-    efficiency_sd: float
-    friction_current_a: float
-    friction_current_sd_a: float
-    current_offset_a: float
-    preload_scale: float | None  # None when the data cannot separate it from friction
-    preload_scale_sd: float | None
-    residual_rms_a: float
-    residual_rms_nmm: float
-    n_samples: int
-    n_moving: int
-    opens: bool
-
-
-def fit_calibration(
-    current_a: NDArray[np.float64],
-    theta_a_rad: NDArray[np.float64],
-    direction: NDArray[np.integer],
-    *,
-    model: FingerModel,
-    gear_ratio: float,
-    torque_constant_mnm_per_a: float,
-    spool_radius_mm: float,
-    rest_until: int | None = None,
-) -> CalibrationFit:
-    """Least-squares efficiency, friction current (and preload scale) from a free closing.
-
-    ``direction`` is −1/0/+1 per sample (ingest's dead-banded sign of motion). Rest samples
-    before the motion starts (``rest_until``, default: the leading direction-0 run) pin the
-    current offset.
-    """
-    i = np.asarray(current_a, dtype=float)
-    th = np.asarray(theta_a_rad, dtype=float)
-    s = np.asarray(direction, dtype=float)
-    kt = float(tangent_stiffness(model, float(np.max(breakaway_torques(model))) + 1.0))
-    theta_b = float(actuator_angle(model, float(np.max(breakaway_torques(model)))))
-    P = float(np.sum(model.transmission * model.preload_rad))
-    if rest_until is None:
-        moving_idx = np.flatnonzero(s != 0)
-        rest_until = int(moving_idx[0]) if moving_idx.size else i.size
-    rest = np.zeros(i.size, dtype=bool)
-    rest[:rest_until] = True
-    moving = (s != 0) & (th > theta_b + 0.02)
-    opens = bool(np.sum(moving & (s < 0)) >= 20 and np.sum(moving & (s > 0)) >= 20)
-    if np.sum(moving) < 20:
-        raise InputError(
-            "fewer than 20 samples of motion with every joint turning; "
-            "a calibration needs a full closing without contact"
-        )
-    use = rest | moving
-    m = moving[use].astype(float)
-    y = i[use]
-    if opens:
-        A = np.column_stack([th[use] * m, m, s[use] * m, np.ones(y.size)])
-    else:
-        A = np.column_stack([(th[use] + P) * m, s[use] * m, np.ones(y.size)])
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-    r = y - A @ coef
-    dof = max(y.size - A.shape[1], 1)
-    sigma2 = float(r @ r) / dof
-    cov = sigma2 * np.linalg.pinv(A.T @ A)
-    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    alpha, alpha_sd = float(coef[0]), float(sd[0])
-    if opens:
-        gamma, i_f, i0 = (float(c) for c in coef[1:])
-        i_f_sd = float(sd[2])
-        p = gamma / (alpha * P) if P > 0 else None
-        p_sd = (
-            abs(p) * math.hypot(float(sd[1]) / abs(gamma), alpha_sd / abs(alpha))
-            if p is not None and gamma != 0
-            else None
-        )
-    else:
-        i_f, i0 = float(coef[1]), float(coef[2])
-        i_f_sd = float(sd[1])
-        p = p_sd = None
-    if not alpha > 0:
-        raise InputError("the fitted torque gain is not positive; is this a closing?")
-    G = kt / alpha
-    unit = (
-        gear_ratio * torque_constant_mnm_per_a * (float(model.moment_arm_mm[0]) / spool_radius_mm)
-    )
-    eta = G / unit
-    eta_sd = eta * alpha_sd / alpha
-    rms = float(np.sqrt(np.mean(r**2)))
-    return CalibrationFit(
-        efficiency=float(eta),
-        efficiency_sd=float(eta_sd),
-        friction_current_a=i_f,
-        friction_current_sd_a=i_f_sd,
-        current_offset_a=i0,
-        preload_scale=p,
-        preload_scale_sd=p_sd,
-        residual_rms_a=rms,
-        residual_rms_nmm=rms * G,
-        n_samples=int(y.size),
-        n_moving=int(np.sum(moving)),
-        opens=opens,
-    )
 
 
 def _replace_key(text: str, section: str, key: str, value: object) -> str:
@@ -252,38 +122,18 @@ def updated_pipeline_text(text: str, cfg: PipelineConfig, ident: Identification)
     return text
 
 
-def write_calibrated_pipeline(
-    cfg: PipelineConfig, fit: Identification | CalibrationFit, out: Path
-) -> str:
+def write_calibrated_pipeline(cfg: PipelineConfig, fit: Identification, out: Path) -> str:
     """Write the source pipeline with the calibrated values; validate it first. Returns text."""
     src = Path(cfg.source)
     try:
         text = src.read_text(encoding="utf-8")
     except OSError as exc:
         raise UsageError(f"{src}: cannot read the pipeline to calibrate ({exc.strerror})") from None
-    if isinstance(fit, CalibrationFit):
-        text = _quick_fit_text(text, cfg, fit)
-    else:
-        text = _header(fit, cfg.source) + updated_pipeline_text(text, cfg, fit)
+    text = _header(fit, cfg.source) + updated_pipeline_text(text, cfg, fit)
     pipeline_from_dict(tomllib.loads(text), source=str(out))  # must load back
     with atomic_file(out) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return text
-
-
-def _quick_fit_text(text: str, cfg: PipelineConfig, fit: CalibrationFit) -> str:
-    text = _replace_key(text, "actuator", "efficiency", round(fit.efficiency, 5))
-    text = _replace_key(
-        text, "actuator", "friction_current_a", round(max(fit.friction_current_a, 0.0), 6)
-    )
-    if fit.preload_scale is not None:
-        for n, j in enumerate(cfg.finger.joints):
-            if j.kind == "elastic":
-                text = _set_joint_key(text, n, "preload_rad", j.preload_rad * fit.preload_scale)
-    return (
-        f"# Calibrated by `softcontact calibrate` (quick fit) from {cfg.source}: efficiency "
-        f"{fit.efficiency:.4f} ± {fit.efficiency_sd:.4f}.\n" + text
-    )
 
 
 def _finger_table(log: Path, cfg: PipelineConfig, finger: str | None) -> tuple[str, Any]:
