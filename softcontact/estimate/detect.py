@@ -42,8 +42,8 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from softcontact.config import ActuatorConfig, EstimateConfig, PipelineConfig
 from softcontact.estimate.classify import KcTable, classify_kc
-from softcontact.estimate.fitting import hinge_scan, kink_fit, line_fit
+from softcontact.estimate.fitting import HingeFit, hinge_scan, kink_fit, line_fit
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -214,6 +214,50 @@ def _labelled_segments(fn: Callable[..., FingerEstimate]) -> Callable[..., Finge
     return wrapper
 
 
+@dataclass(frozen=True, eq=False)
+class ForwardMotion:
+    """Step 1's result: the samples where the motor turns forward at a new maximum of θ_a
+    (indices ``idx`` into the log) and the signals on them, the torques lagged by τ."""
+
+    idx: NDArray[np.int64]
+    thraw: FloatArray  # θ_a from the unfiltered encoder, rad
+    thf: FloatArray  # filtered θ_a, rad
+    tt: FloatArray  # time, s
+    tf: FloatArray  # filtered T_a, friction sign +1, lagged, N·mm
+    traw: FloatArray  # unfiltered T_a, the same, N·mm
+    t_move: FloatArray  # time in motion (pauses collapsed), s
+    env: FloatArray  # running maximum of tf, N·mm
+    #: First sample past the model's breakaway (every joint turning).
+    r0: int
+
+
+@dataclass(frozen=True, eq=False)
+class StiffnessScan:
+    """Step 2's result: every candidate instant's hinge and its stiffness-jump z score."""
+
+    k: NDArray[np.int64]  # candidate indices into the forward samples
+    fit: HingeFit
+    z: FloatArray
+    passing: NDArray[np.int64]  # positions in ``k`` with a significant jump
+
+
+@dataclass(frozen=True)
+class ContactMeasurement:
+    """Step 4's result at one refined instant: K_c with its SD and gain correction, or why
+    there is none (``too_short``: the log ends inside the K_c window; ``rejected``: the
+    stiffening did not reach the threshold)."""
+
+    kc_idx: int
+    theta_c_rad: float
+    ta_c_nmm: float  # T_a at contact from the preshaping line (uncorrected)
+    rise_nmm: float  # T_a rise over the K_c window
+    outcome: str  # ok | too_short | rejected
+    kc_nmm_per_rad: float = float("nan")
+    kc_sd_nmm_per_rad: float = float("nan")
+    gain: float = 1.0
+    note: str = ""
+
+
 @_labelled_segments
 def estimate_finger(
     t_s: FloatArray,
@@ -227,24 +271,64 @@ def estimate_finger(
 ) -> FingerEstimate:
     """Estimate the contact state of one closing. Arrays are per sample, time-ordered.
 
-    ``traces["segment"]`` of the result labels every sample ``rest``, ``preshaping`` or
-    ``contact``.
+    The steps of the module docstring, each a function: :func:`_closing_span`,
+    :func:`_forward_motion`, :func:`_stiffness_scan`, :func:`_confirmed` and
+    :func:`_refine`, :func:`_measure_contact`, then classification. ``traces["segment"]`` of
+    the result labels every sample ``rest``, ``preshaping`` or ``contact``.
     """
-    cfg = ctx.settings
     t = np.asarray(t_s, dtype=float)
     cur = np.asarray(current_a, dtype=float)
     phi = np.asarray(motor_position_rad, dtype=float)
     ta_f = np.asarray(ta_nmm, dtype=float)
     th_f = np.asarray(theta_a_rad, dtype=float)
     dirn = np.asarray(direction, dtype=float)
-    n = t.size
     est = FingerEstimate()
-    est.traces = _traces(ctx, ta_f, th_f, n)
-    if n < 10 or not all(np.all(np.isfinite(a)) for a in (t, cur, phi, ta_f, th_f)):
+    est.traces = _traces(ctx, ta_f, th_f, t.size)
+    if t.size < 10 or not all(np.all(np.isfinite(a)) for a in (t, cur, phi, ta_f, th_f)):
         est.status = "bad_input"
         est.message = "fewer than 10 samples or non-finite values"
         return est
+    span = _closing_span(ctx, phi, th_f)
+    if isinstance(span, str):
+        est.status, est.message = "no_motion", span
+        est.traces["segment"][:] = _REST
+        return est
+    i0, i_end, th_raw_all = span
+    seg = est.traces["segment"]
+    seg[:i0] = _REST
+    seg[i0 : i_end + 1] = _PRESHAPING
+    seg[i_end + 1 :] = _REST
+    fm = _forward_motion(ctx, t, cur, ta_f, th_f, dirn, th_raw_all, i0, i_end)
+    if isinstance(fm, str):
+        est.status, est.message = "too_short", fm
+        return est
+    scan = _stiffness_scan(ctx, fm)
+    if isinstance(scan, str):
+        est.status, est.message = "too_short", scan
+        return est
+    rejected: list[str] = []
+    for found in _confirmed(ctx, fm, scan):
+        cfg = ctx.settings
+        kc_idx = _refine(
+            found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
+            cfg.pre_window_nmm, cfg.kc_window_nmm,
+        )  # fmt: skip
+        meas = _measure_contact(ctx, fm, kc_idx)
+        if meas.outcome == "rejected":
+            rejected.append(f"t = {fm.tt[kc_idx]:.3f} s (K_c {meas.kc_nmm_per_rad:.2f})")
+            continue
+        _fill_contact(est, ctx, fm, meas)
+        return est
+    _no_contact(est, ctx, fm, scan, rejected)
+    return est
 
+
+def _closing_span(
+    ctx: EstimatorContext, phi: FloatArray, th_f: FloatArray
+) -> tuple[int, int, FloatArray] | str:
+    """Step 1a: the closing from motion start to the largest θ_a — (i0, i_end, θ_a from the
+    unfiltered encoder) — or why there is none (no motion)."""
+    cfg = ctx.settings
     span = float(th_f.max() - th_f.min())
     # The closing ends where the unfiltered angle first reaches its maximum (the filtered
     # one rounds the corner into the hold, where T_a may still wander at a fixed θ_a).
@@ -253,28 +337,34 @@ def estimate_finger(
     phi0 = float(np.median((phi - th_f / ctx.theta_per_motor_rad)[::4]))
     th_raw_all = (phi - phi0) * ctx.theta_per_motor_rad
     i_end = int(np.argmax(th_raw_all >= th_raw_all.max() - 1e-3))
-    start_level = 0.25 * cfg.min_motion_rad
-    above = np.flatnonzero(th_f[: i_end + 1] > start_level)
-    if span < cfg.min_motion_rad or above.size == 0 or th_f[i_end] < cfg.min_motion_rad:
-        est.status = "no_motion"
-        est.message = (
-            f"actuator moved {span:.4f} rad (< {cfg.min_motion_rad} rad)"
-            if span < cfg.min_motion_rad
-            else f"the finger never closes past {cfg.min_motion_rad} rad from its start "
+    above = np.flatnonzero(th_f[: i_end + 1] > 0.25 * cfg.min_motion_rad)
+    if span < cfg.min_motion_rad:
+        return f"actuator moved {span:.4f} rad (< {cfg.min_motion_rad} rad)"
+    if above.size == 0 or th_f[i_end] < cfg.min_motion_rad:
+        return (
+            f"the finger never closes past {cfg.min_motion_rad} rad from its start "
             f"(it moved {span:.3f} rad, opening)"
         )
-        est.traces["segment"][:] = _REST
-        return est
-    i0 = int(above[0])
-    seg = est.traces["segment"]
-    seg[:i0] = _REST
-    seg[i0 : i_end + 1] = _PRESHAPING
-    seg[i_end + 1 :] = _REST
+    return int(above[0]), i_end, th_raw_all
 
-    # --- the forward motion of the closing, with a constant friction sign -------------
-    # Standstills (the friction current drops or sticks) and reversals (it flips) inside
-    # the closing would put T_a off by i_f·gain or 2·i_f·gain at a fixed θ_a; only samples
-    # where the motor turns forward at a new running maximum of θ_a take part.
+
+def _forward_motion(
+    ctx: EstimatorContext,
+    t: FloatArray,
+    cur: FloatArray,
+    ta_f: FloatArray,
+    th_f: FloatArray,
+    dirn: FloatArray,
+    th_raw_all: FloatArray,
+    i0: int,
+    i_end: int,
+) -> ForwardMotion | str:
+    """Step 1b: the forward motion of the closing, with a constant friction sign.
+
+    Standstills (the friction current drops or sticks) and reversals (it flips) inside the
+    closing would put T_a off by i_f·gain or 2·i_f·gain at a fixed θ_a; only samples where
+    the motor turns forward at a new running maximum of θ_a take part.
+    """
     th_c, t_c = th_f[i0 : i_end + 1], t[i0 : i_end + 1]
     vel = np.empty_like(th_c)
     vel[1:] = np.diff(th_c) / np.maximum(np.diff(t_c), 1e-12)
@@ -283,141 +373,179 @@ def estimate_finger(
     forward = (vel > ctx.moving_velocity_rad_s) & (th_seg >= np.maximum.accumulate(th_seg) - 2e-4)
     idx = i0 + np.flatnonzero(forward)
     if idx.size < 30:
-        est.status = "too_short"
-        est.message = "too few samples of forward motion in the closing"
-        return est
-    gain = ctx.gain_nmm_per_a
+        return "too few samples of forward motion in the closing"
     ta_lag, traw_lag = _lagged_torques(ctx, t, cur, ta_f, dirn)
     # The ingested T_a is filter(current)·gain − gain·i_f·sgn; on the forward samples the
     # motor turns forward, so the friction sign is +1 whatever the dead band said.
-    flicker = gain * ctx.friction_current_a * (dirn[idx] - 1.0)
+    flicker = ctx.gain_nmm_per_a * ctx.friction_current_a * (dirn[idx] - 1.0)
     tf = ta_lag[idx] + flicker
-    traw = traw_lag[idx] + flicker
-    thraw = th_raw_all[idx]
-    thf = th_f[idx]
     tt = t[idx]
+    thf = th_f[idx]
     # Time in motion: pauses collapse to one sample interval, so θ_a(t) stays one line.
     dt = np.diff(tt)
     step = float(np.median(dt)) if dt.size else 0.0
     t_move = np.concatenate([[0.0], np.cumsum(np.minimum(dt, 1.5 * step))])
-    env = np.maximum.accumulate(tf)
-
-    # --- detection in the all-joints-turning region -------------------------------
     r0 = int(np.searchsorted(np.maximum.accumulate(thf), ctx.theta_break_rad + 0.03))
-    m = thf.size
-    if m - r0 < 30:
-        est.status = "too_short"
-        est.message = "the closing ends before every joint turns; nothing to compare"
-        return est
-    W_pre, W_post = cfg.pre_window_nmm, cfg.kc_window_nmm
-    stride = max(1, (m - r0) // 400)
-    k = np.arange(r0 + 3, m - 3, stride, dtype=np.int64)
-    if k.size == 0:
-        est.status = "too_short"
-        est.message = "too few samples in the closing"
-        return est
-    lo = np.maximum(_first_at_least(env, env[k] - W_pre), r0)
-    hi = np.minimum(_first_at_least(env, env[k] + max(W_post, cfg.detect_window_nmm)), m)
-    fit = hinge_scan(thraw, traw, k, lo, hi)
-    s1, s2 = fit.slope_pre, fit.slope_post
-    se = np.sqrt(
-        np.maximum(fit.var_slope_pre * cfg.min_stiffness_ratio**2 + fit.var_slope_post, 1e-300)
+    return ForwardMotion(
+        idx=idx,
+        thraw=th_raw_all[idx],
+        thf=thf,
+        tt=tt,
+        tf=tf,
+        traw=traw_lag[idx] + flicker,
+        t_move=t_move,
+        env=np.maximum.accumulate(tf),
+        r0=r0,
     )
+
+
+def _stiffness_scan(ctx: EstimatorContext, fm: ForwardMotion) -> StiffnessScan | str:
+    """Step 2: a continuous hinge of T_a on θ_a at every candidate instant of the
+    all-joints-turning region, and the significance of its stiffness ratio above
+    ``min_stiffness_ratio``; or why the closing is too short for it."""
+    cfg = ctx.settings
+    m, r0, env = fm.thf.size, fm.r0, fm.env
+    if m - r0 < 30:
+        return "the closing ends before every joint turns; nothing to compare"
+    k = np.arange(r0 + 3, m - 3, max(1, (m - r0) // 400), dtype=np.int64)
+    if k.size == 0:
+        return "too few samples in the closing"
+    lo = np.maximum(_first_at_least(env, env[k] - cfg.pre_window_nmm), r0)
+    reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+    hi = np.minimum(_first_at_least(env, env[k] + reach), m)
+    fit = hinge_scan(fm.thraw, fm.traw, k, lo, hi)
+    ratio = cfg.min_stiffness_ratio
+    se = np.sqrt(np.maximum(fit.var_slope_pre * ratio**2 + fit.var_slope_post, 1e-300))
     with np.errstate(invalid="ignore", divide="ignore"):
-        z = (s2 - cfg.min_stiffness_ratio * s1) / se
-    passing = np.flatnonzero(np.isfinite(z) & (z > cfg.min_significance) & (s1 > 0))
+        z = (fit.slope_post - ratio * fit.slope_pre) / se
+    passing = np.flatnonzero(np.isfinite(z) & (z > cfg.min_significance) & (fit.slope_pre > 0))
+    return StiffnessScan(k, fit, z, passing)
 
-    def candidates():  # confirmed detections, in time order
-        # A long detection window lets candidates well before the kink pass too; within
-        # the run of passing candidates that follows each first one, take the strongest.
-        reach = max(W_post, cfg.detect_window_nmm)
-        tried: set[int] = set()
-        for first in passing[:200]:
-            run = passing[(passing >= first) & (env[k[passing]] <= env[k[first]] + reach)]
-            j = int(run[np.argmax(z[run])])
-            if j in tried:
-                continue
-            tried.add(j)
-            kk = int(k[j])
-            # Persistent departure: θ_a behind the preshaping line once T_a rose further.
-            tk, v, sp = env[kk], fit.value[j], s1[j]
-            lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
-            hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
-            if hi_p - lo_p < 5:
-                hi_p = min(m, lo_p + 5)
-            if lo_p >= m - 2:
-                continue
-            dep = thraw[kk] + (tf[lo_p:hi_p] - v) / sp - thf[lo_p:hi_p]
-            if (
-                np.median(dep) > cfg.detect_threshold_rad
-                and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
-            ):
-                yield kk
 
-    rejected: list[str] = []
-    for found in candidates():
-        kc_idx = _refine(found, env, thraw, traw, t_move, r0, m, W_pre, W_post)
-        theta_c = float(thraw[kc_idx])
-        tk = float(env[kc_idx])
-        post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
-        reached = float(env[min(post_hi, m - 1)] - tk)
-        post = slice(kc_idx, min(post_hi + 1, m))
-        pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
-        pre = slice(pre_lo, kc_idx + 1)
-        pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
-        if post_hi >= m or reached < 0.95 * W_post:
-            est.contact_detected = True
-            seg[idx[kc_idx] :] = _CONTACT
-            est.t_contact_s = float(tt[kc_idx])
-            est.theta_a_contact_rad = theta_c
-            est.ta_contact_nmm = (
-                float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tk)
-            )
-            est.status = "too_short"
-            est.message = (
-                f"T_a rose only {reached:.2f} N·mm after contact (K_c window {W_post} N·mm)"
-            )
-            return est
-        post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
-        k_meas, k_sd = post_fit.slope, post_fit.slope_sd
-        if cfg.kc_fit in ("tangent", "hinge"):
-            kink = kink_fit(
-                thraw[pre.start : post.stop],
-                traw[pre.start : post.stop],
-                x0=theta_c,
-                curved=cfg.kc_fit == "tangent",
-            )
-            k_meas, k_sd = kink.slope_post, kink.slope_post_sd
-        g, g_sd, note = 1.0, 0.0, ""
-        pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
-        if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
-            g = pre_fit.slope / ctx.kt_nmm_per_rad
-            g_sd = pre_fit.slope_sd / ctx.kt_nmm_per_rad
-            if not 0.5 <= g <= 2.0:
-                note = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
-                g, g_sd = 1.0, 0.0
-        kc = k_meas / g
-        kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
-        if not (math.isfinite(kc) and kc >= cfg.min_stiffness_ratio * ctx.kt_nmm_per_rad):
-            # The stiffening did not hold up over the K_c window: noise, not contact.
-            rejected.append(f"t = {tt[kc_idx]:.3f} s (K_c {kc:.2f})")
+def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) -> Iterator[int]:
+    """Step 2b: confirmed detections, in time order (indices into the forward samples).
+
+    A long detection window lets candidates well before the kink pass too; within the run
+    of passing candidates that follows each first one, the strongest is taken, and it counts
+    if θ_a falls persistently behind the preshaping line once T_a has risen further.
+    """
+    cfg = ctx.settings
+    env, k, z, passing = fm.env, scan.k, scan.z, scan.passing
+    m = fm.thf.size
+    reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+    tried: set[int] = set()
+    for first in passing[:200]:
+        run = passing[(passing >= first) & (env[k[passing]] <= env[k[first]] + reach)]
+        j = int(run[np.argmax(z[run])])
+        if j in tried:
             continue
-        est.contact_detected = True
-        seg[idx[kc_idx] :] = _CONTACT
-        est.t_contact_s = float(tt[kc_idx])
-        est.theta_a_contact_rad = theta_c
-        # T_a at contact, corrected by the same gain as K_c (raw = ta_contact · g).
-        est.ta_contact_nmm = (
-            float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else float(tk)
-        ) / g
-        est.gain_correction = float(g)
-        est.kc_measured_nmm_per_rad = float(kc)
-        est.kc_sd_nmm_per_rad = float(kc_sd)
-        est.message = note
-        _classify_into(est, ctx, theta_c, kc, kc_sd, float(env[min(post_hi, m - 1)] - tk) / g)
-        return est
+        tried.add(j)
+        kk = int(k[j])
+        tk, v, sp = env[kk], scan.fit.value[j], scan.fit.slope_pre[j]
+        lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
+        hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
+        if hi_p - lo_p < 5:
+            hi_p = min(m, lo_p + 5)
+        if lo_p >= m - 2:
+            continue
+        dep = fm.thraw[kk] + (fm.tf[lo_p:hi_p] - v) / sp - fm.thf[lo_p:hi_p]
+        if (
+            np.median(dep) > cfg.detect_threshold_rad
+            and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
+        ):
+            yield kk
 
-    # No contact. A stiffening that starts too close to the end to confirm is named.
+
+def _measure_contact(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> ContactMeasurement:
+    """Step 4: K_c over the K_c window after the refined instant, self-calibrated by the
+    preshaping slope before it (module docstring)."""
+    cfg = ctx.settings
+    env, thraw, traw, m = fm.env, fm.thraw, fm.traw, fm.thf.size
+    W_pre, W_post = cfg.pre_window_nmm, cfg.kc_window_nmm
+    theta_c = float(thraw[kc_idx])
+    tk = float(env[kc_idx])
+    post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
+    rise = float(env[min(post_hi, m - 1)] - tk)
+    post = slice(kc_idx, min(post_hi + 1, m))
+    pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), fm.r0)
+    pre = slice(pre_lo, kc_idx + 1)
+    pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
+    ta_c = float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else tk
+    base = ContactMeasurement(kc_idx, theta_c, ta_c, rise, "too_short")
+    if post_hi >= m or rise < 0.95 * W_post:
+        return base
+    post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
+    k_meas, k_sd = post_fit.slope, post_fit.slope_sd
+    if cfg.kc_fit in ("tangent", "hinge"):
+        win = slice(pre.start, post.stop)
+        kink = kink_fit(thraw[win], traw[win], x0=theta_c, curved=cfg.kc_fit == "tangent")
+        k_meas, k_sd = kink.slope_post, kink.slope_post_sd
+    g, g_sd, note = 1.0, 0.0, ""
+    pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
+    if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
+        g = pre_fit.slope / ctx.kt_nmm_per_rad
+        g_sd = pre_fit.slope_sd / ctx.kt_nmm_per_rad
+        if not 0.5 <= g <= 2.0:
+            note = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
+            g, g_sd = 1.0, 0.0
+    kc = k_meas / g
+    kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
+    # A stiffening that does not hold up over the K_c window is noise, not contact.
+    held = math.isfinite(kc) and kc >= cfg.min_stiffness_ratio * ctx.kt_nmm_per_rad
+    return replace(
+        base,
+        outcome="ok" if held else "rejected",
+        kc_nmm_per_rad=kc,
+        kc_sd_nmm_per_rad=kc_sd,
+        gain=g,
+        note=note,
+    )
+
+
+def _fill_contact(
+    est: FingerEstimate, ctx: EstimatorContext, fm: ForwardMotion, meas: ContactMeasurement
+) -> None:
+    """The estimate of a detected contact: instant, torque, K_c and (when measured) the
+    classification; ``too_short`` when the log ends inside the K_c window."""
+    est.contact_detected = True
+    est.traces["segment"][fm.idx[meas.kc_idx] :] = _CONTACT
+    est.t_contact_s = float(fm.tt[meas.kc_idx])
+    est.theta_a_contact_rad = meas.theta_c_rad
+    if meas.outcome == "too_short":
+        est.ta_contact_nmm = meas.ta_c_nmm
+        est.status = "too_short"
+        est.message = (
+            f"T_a rose only {meas.rise_nmm:.2f} N·mm after contact "
+            f"(K_c window {ctx.settings.kc_window_nmm} N·mm)"
+        )
+        return
+    g = meas.gain
+    # T_a at contact, corrected by the same gain as K_c (raw = ta_contact · g).
+    est.ta_contact_nmm = meas.ta_c_nmm / g
+    est.gain_correction = float(g)
+    est.kc_measured_nmm_per_rad = float(meas.kc_nmm_per_rad)
+    est.kc_sd_nmm_per_rad = float(meas.kc_sd_nmm_per_rad)
+    est.message = meas.note
+    _classify_into(
+        est,
+        ctx,
+        meas.theta_c_rad,
+        meas.kc_nmm_per_rad,
+        meas.kc_sd_nmm_per_rad,
+        meas.rise_nmm / g,
+    )
+
+
+def _no_contact(
+    est: FingerEstimate,
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    scan: StiffnessScan,
+    rejected: list[str],
+) -> None:
+    """No contact: name the stiffenings that did not hold up, and one that starts too close
+    to the end of the closing to confirm (``too_short``)."""
+    cfg = ctx.settings
     if rejected:
         est.message = (
             "stiffening at "
@@ -425,15 +553,15 @@ def estimate_finger(
             + f" did not reach {cfg.min_stiffness_ratio}× the preshaping stiffness "
             "over the K_c window; no contact called"
         )
-    tail = passing[k[passing] > m - 0.1 * (m - r0)] if passing.size else passing
+    passing, k, m = scan.passing, scan.k, fm.thf.size
+    tail = passing[k[passing] > m - 0.1 * (m - fm.r0)] if passing.size else passing
     if tail.size:
         j = int(tail[0])
         kk = int(k[j])
-        dep_end = thraw[kk] + (tf[-1] - fit.value[j]) / s1[j] - thf[-1]
-        if dep_end > cfg.detect_threshold_rad:
+        dep_end = fm.thraw[kk] + (fm.tf[-1] - scan.fit.value[j]) / scan.fit.slope_pre[j]
+        if dep_end - fm.thf[-1] > cfg.detect_threshold_rad:
             est.status = "too_short"
             est.message = "stiffening at the very end of the closing; too short to confirm"
-    return est
 
 
 def _lagged_torques(
