@@ -39,8 +39,9 @@ __all__ = [
     "pipeline_from_dict",
 ]
 
-#: The default pipeline file, shipped in the repository (and resolved relative to it).
-DEFAULT_PIPELINE = Path(__file__).resolve().parent.parent / "pipelines" / "dr_hand_index.toml"
+#: The default pipeline file, shipped inside the package (so a plain, non-editable install has
+#: it); the repository's ``pipelines/dr_hand_index.toml`` is a link to it.
+DEFAULT_PIPELINE = Path(__file__).resolve().parent / "pipelines" / "dr_hand_index.toml"
 
 PHALANGES = ("MCP", "PIP", "DIP")
 
