@@ -490,3 +490,20 @@ def test_thumb_rigid_below_breakaway_gives_infinite_kc(tmp_path: Path) -> None:
     # a contact on link 1 (joint CMC on its stop) imposes nothing: K_c = k_web / X_web² = 720
     assert low[low["link"] == 1]["kc_nmm_per_rad"].to_numpy() == pytest.approx(720.0)
     assert (kc["kc_nmm_per_rad"] > 0).all()
+
+
+def test_default_pipeline_ships_inside_the_package():
+    """A plain (non-editable) install has no repository: the default pipeline must be
+    package data, and the repository's pipelines/ file the same file."""
+    from pathlib import Path
+
+    import softcontact
+    from softcontact.config import DEFAULT_PIPELINE, load_pipeline
+
+    package = Path(softcontact.__file__).resolve().parent
+    assert DEFAULT_PIPELINE.is_relative_to(package)
+    assert DEFAULT_PIPELINE.is_file()
+    repo_copy = package.parent / "pipelines" / "dr_hand_index.toml"
+    if repo_copy.exists():
+        assert repo_copy.resolve() == DEFAULT_PIPELINE.resolve()
+    assert load_pipeline().name == "dr_hand_index"
