@@ -37,13 +37,13 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-from urllib.parse import quote
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from softcontact.errors import OutputError, UsageError
 from softcontact.io.atomic import staged_dir
+from softcontact.io.partitions import partition_name
 from softcontact.results import CommandResult, exit_code_for
 from softcontact.schema import LOGS
 
@@ -52,7 +52,7 @@ if TYPE_CHECKING:
     from softcontact.ingest import LogRead
     from softcontact.progress import Progress
 
-__all__ = ["discover_logs", "partition_dir", "run_ingest", "sha256_file"]
+__all__ = ["discover_logs", "run_ingest", "sha256_file"]
 
 _SUFFIXES = (".csv", ".mcap")
 
@@ -109,11 +109,6 @@ def sha256_file(path: Path) -> str:
         while block := f.read(1 << 20):
             h.update(block)
     return h.hexdigest()
-
-
-def partition_dir(log_id: str) -> str:
-    """``log_id=<id>``, %-encoding what hive partitioning would decode."""
-    return "log_id=" + quote(log_id, safe="-_.+@,")
 
 
 def _check_out(out: Path, inputs: list[Path]) -> None:
@@ -325,7 +320,7 @@ def _ingest_one(
     from softcontact.ingest import read_log
 
     source = str(path)
-    part = Path(partition_dir(log_id)) / "part-0.parquet"
+    part = Path(partition_name(log_id)) / "part-0.parquet"
     try:
         if old is None:
             # Nothing to reuse: hash the bytes while they are being read (hashlib and the

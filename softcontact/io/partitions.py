@@ -16,14 +16,35 @@ import pyarrow.parquet as pq
 from softcontact.errors import InputError
 from softcontact.io.atomic import atomic_file
 
-__all__ = ["iter_partitions", "partition_dir", "read_partition", "write_partition"]
+__all__ = [
+    "iter_partitions",
+    "log_id_of",
+    "partition_dir",
+    "partition_name",
+    "read_partition",
+    "write_partition",
+]
 
 KEY = "log_id"
 
 
+def partition_name(log_id: str) -> str:
+    """``log_id=<id>``, every character but letters, digits and ``_.-~`` %-encoded: the one
+    encoder of partition folders (every stage writes and reads through it)."""
+    return f"{KEY}={urllib.parse.quote(log_id, safe='')}"
+
+
+def log_id_of(name: str) -> str | None:
+    """The log id of a partition folder name (the inverse of :func:`partition_name`), or
+    None when ``name`` is not a partition folder."""
+    if not name.startswith(KEY + "="):
+        return None
+    return urllib.parse.unquote(name[len(KEY) + 1 :])
+
+
 def partition_dir(root: str | Path, log_id: str) -> Path:
     """The folder of one log's partition."""
-    return Path(root) / f"{KEY}={urllib.parse.quote(log_id, safe='')}"
+    return Path(root) / partition_name(log_id)
 
 
 def write_partition(root: str | Path, log_id: str, table: pa.Table) -> Path:
@@ -41,8 +62,9 @@ def iter_partitions(root: str | Path) -> Iterator[tuple[str, Path]]:
         return
     found = []
     for d in r.iterdir():
-        if d.is_dir() and d.name.startswith(KEY + "="):
-            found.append((urllib.parse.unquote(d.name[len(KEY) + 1 :]), d))
+        log_id = log_id_of(d.name)
+        if d.is_dir() and log_id is not None:
+            found.append((log_id, d))
     yield from sorted(found)
 
 

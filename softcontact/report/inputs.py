@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from urllib.parse import unquote
 
 import numpy as np
 import pandas as pd
@@ -24,6 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from softcontact.errors import InputError
+from softcontact.io.partitions import log_id_of
 from softcontact.schema import CONTACTS, LABELS_COLUMNS, TRACES
 
 __all__ = [
@@ -366,8 +366,9 @@ def find_traces(estimates: Path) -> dict[str, Path]:
         return {}
     found = {}
     for d in sorted(root.iterdir()):
-        if d.is_dir() and d.name.startswith("log_id="):
-            found[unquote(d.name[len("log_id=") :])] = d
+        log_id = log_id_of(d.name)
+        if d.is_dir() and log_id is not None:
+            found[log_id] = d
     return found
 
 
