@@ -191,6 +191,13 @@ class EstimateConfig:
 
     #: Torque increase after contact over which K_c is fitted (the paper's ΔT_a), N·mm.
     kc_window_nmm: float = _pos(default=1.5)
+    #: Longer K_c window (N·mm) for contacts whose K_c over ``kc_window_nmm`` is below
+    #: ``soft_kc_ratio`` × the preshaping tangent stiffness: MCP and PIP contacts, whose
+    #: stiffness rises by under 6 % over the window (docs/model.md §7), so that the longer
+    #: secant cuts the K_c noise (≈ 2.8× over 3 N·mm) at little bias. DIP contacts keep
+    #: ``kc_window_nmm``. A value ≤ ``kc_window_nmm`` switches it off.
+    kc_window_soft_nmm: float = _pos(default=3.0)
+    soft_kc_ratio: float = _pos(default=3.5)
     #: ``secant``: the paper's ΔT_a/Δθ_a, a robust straight line over the window (reads a
     #: few % high on the DIP, whose stiffness keeps rising after contact). ``tangent``: the
     #: slope at the contact instant of a parabola joined to the preshaping line: unbiased,

@@ -14,7 +14,7 @@ uncertainty ρ).
   confidence is then capped by the profile share ℓ_call / Σ_P ℓ_P (ℓ_P the best likelihood
   anywhere on phalanx P, near 1/2 inside an overlap), and ``overlap`` is set so the
   estimate says ``ambiguous`` rather than give a confident guess. The same holds when
-  another phalanx's range lies within one standard error of the fit from the measured K_c:
+  another phalanx's range lies within one total standard error (fit and model) of the K_c:
   MCP and PIP ranges are 3 % apart, less than a typical K_c uncertainty, so contacts next
   to the PIP joint (MCP-like K_c) and MCP contacts at the top of the MCP range are
   ``ambiguous`` too — their phalanx call is still the more probable one.
@@ -422,13 +422,15 @@ def _overlap(
     ranges: list[tuple[str, float, float]], best_p: str, kc: float, kc_sd: float, k_sd: float
 ) -> bool:
     """K_c (±k_sd) where two phalanges' ranges overlap, whichever modes they come from, or
-    another phalanx's range within one fit standard error ``kc_sd`` of it."""
+    another phalanx's range within one total standard error ``k_sd`` of it (the fit's and
+    the model's relative uncertainty together: a K_c measured precisely still rests on a
+    model good to a few percent). ``kc_sd`` (the fit's alone) is kept for callers."""
     for a, (p, lo_p, hi_p) in enumerate(ranges):
         for q, lo_q, hi_q in ranges[a + 1 :]:
             lo, hi = max(lo_p, lo_q), min(hi_p, hi_q)
             if q != p and lo < hi and kc + k_sd >= lo and kc - k_sd <= hi:
                 return True
-    return any(q != best_p and max(lo - kc, kc - hi, 0.0) <= kc_sd for q, lo, hi in ranges)
+    return any(q != best_p and max(lo - kc, kc - hi, 0.0) <= k_sd for q, lo, hi in ranges)
 
 
 def _hypothesis_order(mass: FloatArray, sticks: NDArray[np.bool_], contact_mode: str) -> list[int]:

@@ -313,7 +313,7 @@ def estimate_finger(
             found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
             cfg.pre_window_nmm, cfg.kc_window_nmm,
         )  # fmt: skip
-        meas = _measure_contact(ctx, fm, kc_idx)
+        meas = _measured_kc(ctx, fm, kc_idx)
         if meas.outcome == "rejected":
             rejected.append(f"t = {fm.tt[kc_idx]:.3f} s (K_c {meas.kc_nmm_per_rad:.2f})")
             continue
@@ -456,12 +456,14 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
             yield kk
 
 
-def _measure_contact(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> ContactMeasurement:
-    """Step 4: K_c over the K_c window after the refined instant, self-calibrated by the
-    preshaping slope before it (module docstring)."""
+def _measure_contact(
+    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, window_nmm: float
+) -> ContactMeasurement:
+    """Step 4: K_c over ``window_nmm`` of torque rise after the refined instant,
+    self-calibrated by the preshaping slope before it (module docstring)."""
     cfg = ctx.settings
     env, thraw, traw, m = fm.env, fm.thraw, fm.traw, fm.thf.size
-    W_pre, W_post = cfg.pre_window_nmm, cfg.kc_window_nmm
+    W_pre, W_post = cfg.pre_window_nmm, window_nmm
     theta_c = float(thraw[kc_idx])
     tk = float(env[kc_idx])
     post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
@@ -500,6 +502,31 @@ def _measure_contact(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> C
         gain=g,
         note=note,
     )
+
+
+def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> ContactMeasurement:
+    """Step 4 with the window chosen by what was touched: the paper's ``kc_window_nmm``, then,
+    for a contact whose K_c is below ``soft_kc_ratio`` × the preshaping stiffness (an MCP or
+    PIP contact: its stiffness barely rises after contact, so a longer secant adds little
+    bias but averages far more noise), the longer ``kc_window_soft_nmm`` when the log has it.
+
+    The longer secant is kept only if it agrees with the short one within two standard
+    errors of their difference (√(σ_short² − σ_long²), the short window's samples being part
+    of the long one's): a stiffness that changes over the longer window — a contact next to
+    a joint sliding onto the link before it, a second contact — is not the first-contact K_c.
+    """
+    cfg = ctx.settings
+    meas = _measure_contact(ctx, fm, kc_idx, cfg.kc_window_nmm)
+    soft = meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad
+    if meas.outcome != "ok" or not soft or cfg.kc_window_soft_nmm <= cfg.kc_window_nmm:
+        return meas
+    longer = _measure_contact(ctx, fm, kc_idx, cfg.kc_window_soft_nmm)
+    if longer.outcome != "ok":
+        return meas
+    var = meas.kc_sd_nmm_per_rad**2 - longer.kc_sd_nmm_per_rad**2
+    se = math.sqrt(max(var, 0.25 * meas.kc_sd_nmm_per_rad**2))
+    agree = abs(longer.kc_nmm_per_rad - meas.kc_nmm_per_rad) <= 2.0 * se
+    return longer if agree else meas
 
 
 def _fill_contact(

@@ -208,6 +208,10 @@ OLD = {
 }  # fmt: skip
 
 
+#: MCP at 10.05 ± 0.3 with ρ = 4 %: the PIP range starts 0.35 above, inside the total SD 0.5.
+NEAR_OVERLAP_NOW = {(16.0, 10.05, 0.3, 0.04)}
+
+
 @pytest.mark.parametrize("key", sorted(OLD))
 @pytest.mark.parametrize("from_table", [True, False])
 def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> None:
@@ -220,9 +224,15 @@ def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> Non
     ph, link, frac, lo, hi, kc_model, probs, conf, dip, p_a, out, ovl = OLD[key]
     got = (c.phalanx, c.link, c.fraction, c.fraction_lo, c.fraction_hi, c.out_of_range)
     assert got == (ph, link, frac, lo, hi, out)
-    assert (c.dip_position, c.p_dip_a, c.overlap) == (dip, p_a, ovl)
     assert c.kc_model_nmm_per_rad == pytest.approx(kc_model, rel=1e-12)
-    assert c.confidence == pytest.approx(conf, rel=1e-12)
+    if key in NEAR_OVERLAP_NOW:
+        # One deliberate change since the recording: another phalanx's range within the
+        # total (fit and model) standard error now counts as near-overlap.
+        assert (c.dip_position, c.p_dip_a, c.overlap) == (dip, p_a, True)
+        assert c.confidence <= conf
+    else:
+        assert (c.dip_position, c.p_dip_a, c.overlap) == (dip, p_a, ovl)
+        assert c.confidence == pytest.approx(conf, rel=1e-12)
     for p, v in zip(("MCP", "PIP", "DIP"), probs, strict=True):
         assert c.probabilities[p] == pytest.approx(v, rel=1e-12, abs=1e-300)
     assert (c.contact_mode, c.p_sticking) == ("sliding", 0.0)

@@ -129,3 +129,35 @@ def test_segments_in_order(ctx):
     first_moving = np.argmax(codes > 0)
     assert np.all(np.diff(codes[first_moving:]) >= 0)
     assert seg[0] == "rest" and seg[-1] == "contact"
+
+
+def _ctx_with(**settings):
+    import dataclasses
+
+    from softcontact.estimate import EstimatorContext
+
+    cfg = CFG.replace(estimate=dataclasses.replace(CFG.estimate, **settings))
+    return EstimatorContext.from_pipeline(cfg)
+
+
+@pytest.mark.parametrize(("link", "frac", "tc"), [(1, 0.5, 16.0), (5, 0.6, 16.5)])
+def test_soft_contacts_take_the_longer_window(link, frac, tc):
+    """MCP and PIP contacts (K_c below 3.5× the preshaping stiffness) are measured over the
+    longer window: the same K_c within the errors and a smaller SD. The slope's own SD
+    falls by about (3/1.5)^1.5 ≈ 2.8×; the K_c SD also carries the self-calibration's
+    (the preshaping slope's), the same for both windows, so at least 1.3× is asked."""
+    c = make_closing(link, frac, tc, drive="servo", seed=11, noise_a=0.005)
+    short = run(_ctx_with(kc_window_soft_nmm=1.5), c)
+    longer = run(_ctx_with(kc_window_soft_nmm=3.0), c)
+    assert short.phalanx == longer.phalanx == PHALANX[link]
+    assert longer.kc_sd_nmm_per_rad < short.kc_sd_nmm_per_rad / 1.3
+    diff = abs(longer.kc_measured_nmm_per_rad - short.kc_measured_nmm_per_rad)
+    assert diff < 2.0 * short.kc_sd_nmm_per_rad + 0.06 * c.kc
+
+
+def test_dip_contacts_keep_the_papers_window():
+    """A DIP contact's K_c (≥ 5× the preshaping stiffness) is not re-measured."""
+    c = make_closing(7, 0.6, 17.0, drive="servo", seed=12)
+    a = run(_ctx_with(kc_window_soft_nmm=1.5), c)
+    b = run(_ctx_with(kc_window_soft_nmm=3.0), c)
+    assert a.kc_measured_nmm_per_rad == b.kc_measured_nmm_per_rad
