@@ -45,22 +45,28 @@ def absolute_angles(theta_rad: ArrayLike) -> FloatArray:
     return np.cumsum(np.asarray(theta_rad, dtype=float), axis=-1)
 
 
+def _lever_sums(model: FingerModel, theta_rad: ArrayLike, i: int, trig) -> FloatArray:
+    """(..., n) Σ_{j=k}^{i−1} L_j·trig(α_i − α_j) for each joint k (0 for k ≥ i): the link
+    levers between joint k and link i (0-based), projected by ``trig`` (cos: along link i's
+    normal moment arm, sin: along its axis), as a reversed cumulative sum."""
+    alpha = absolute_angles(theta_rad)
+    n = model.n_joints
+    lever = np.where(
+        np.arange(n) < i, model.link_length_mm * trig(alpha[..., i : i + 1] - alpha), 0.0
+    )
+    return np.flip(np.cumsum(np.flip(lever, axis=-1), axis=-1), axis=-1)
+
+
 def gamma_row(model: FingerModel, theta_rad: ArrayLike, link: int, c_mm: ArrayLike) -> FloatArray:
     """(..., n) moment arms Γ_{i,k} of a normal contact on ``link`` (1-based) at distance c.
 
     Broadcasts over the leading axes of ``theta_rad`` (..., n) and over ``c_mm``.
     """
     i = model.link_index(link)
-    alpha = absolute_angles(theta_rad)
     c = np.asarray(c_mm, dtype=float)
-    L = model.link_length_mm
-    n = model.n_joints
-    # lever[..., j] = L_j cos(α_i − α_j) for j < i, 0 otherwise
-    lever = np.where(np.arange(n) < i, L * np.cos(alpha[..., i : i + 1] - alpha), 0.0)
-    # Γ_{i,k} = c + Σ_{j=k}^{i−1} lever_j: a reversed cumulative sum
-    tail = np.flip(np.cumsum(np.flip(lever, axis=-1), axis=-1), axis=-1)
-    g = c[..., None] + tail
-    return np.where(np.arange(n) <= i, g, 0.0)
+    # Γ_{i,k} = c + Σ_{j=k}^{i−1} L_j cos(α_i − α_j)
+    g = c[..., None] + _lever_sums(model, theta_rad, i, np.cos)
+    return np.where(np.arange(model.n_joints) <= i, g, 0.0)
 
 
 def jacobian(model: FingerModel, theta_rad: ArrayLike, c_mm: ArrayLike) -> FloatArray:
@@ -153,11 +159,8 @@ def tangential_gamma_row(
     the finger's base) loads the joints with Γ^t_i·f_t. Broadcasts like :func:`gamma_row`.
     """
     i = model.link_index(link)
-    alpha = absolute_angles(theta_rad)
     c = np.asarray(c_mm, dtype=float)
-    L = model.link_length_mm
-    n = model.n_joints
-    lever = np.where(np.arange(n) < i, L * np.sin(alpha[..., i : i + 1] - alpha), 0.0)
-    tail = np.flip(np.cumsum(np.flip(lever, axis=-1), axis=-1), axis=-1)
-    g = np.zeros(c.shape)[..., None] + tail - model.half_thickness_mm
-    return np.where(np.arange(n) <= i, g, 0.0)
+    # Γ^t_{i,k} = Σ_{j=k}^{i−1} L_j sin(α_i − α_j) − h
+    g = np.zeros(c.shape)[..., None] + _lever_sums(model, theta_rad, i, np.sin)
+    g = g - model.half_thickness_mm
+    return np.where(np.arange(model.n_joints) <= i, g, 0.0)
