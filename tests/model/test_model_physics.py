@@ -35,6 +35,7 @@ from softcontact.model import (
     tangent_compliance,
     torque_from_actuator_angle,
 )
+from tests.model.model_helpers import RANDOM_CONTACT, preshape_reference, random_model
 
 NOMINAL = FingerModel.from_config(load_pipeline().finger)
 
@@ -101,41 +102,13 @@ def kc_kkt(
     return (1.0 / comp if comp > 1e-15 else np.inf), dtheta, float(sol[m])
 
 
-def preshape_reference(model: FingerModel, ta: float) -> tuple[np.ndarray, np.ndarray]:
-    """θ_j = max(0, X_j T_a/k_j − θ_j0) and the moving-joint mask (flexures, released joints)."""
-    X = model.transmission
-    theta = np.maximum(0.0, X * ta / model.stiffness_nmm_per_rad - model.preload_rad)
-    moving = ~model.elastic | (X * ta > model.stiffness_nmm_per_rad * model.preload_rad)
-    return theta, moving
-
-
-def random_model(rng: np.random.Generator, n: int, *, with_flexure: bool = True) -> FingerModel:
-    elastic = rng.random(n) < 0.5
-    if with_flexure and elastic.all():
-        elastic[rng.integers(n)] = False
-    return FingerModel(
-        moment_arm_mm=rng.uniform(1.5, 6.0, n),
-        stiffness_nmm_per_rad=np.where(elastic, rng.uniform(5, 30, n), rng.uniform(40, 300, n)),
-        preload_rad=np.where(elastic, rng.uniform(0.1, 1.2, n), 0.0),
-        link_length_mm=rng.uniform(5, 30, n),
-        elastic=elastic,
-        phalanx=tuple(["MCP"] * n),
-    )
-
-
 # --------------------------------------------------------------------------------------
 # Two forms of K_c, and the KKT reference
 # --------------------------------------------------------------------------------------
 
 
 @settings(max_examples=150, deadline=None)
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    n=st.integers(1, 8),
-    ta_scale=st.floats(0.2, 2.0),
-    frac=st.floats(0.02, 1.0),
-    data=st.data(),
-)
+@given(**RANDOM_CONTACT)
 def test_closed_form_equals_eq30_random_fingers(seed, n, ta_scale, frac, data) -> None:
     rng = np.random.default_rng(seed)
     model = random_model(rng, n)

@@ -29,6 +29,7 @@ from softcontact.model import (
     sticking_friction_ratio,
     tangential_gamma_row,
 )
+from tests.model.model_helpers import RANDOM_CONTACT, preshape_reference, random_model
 
 NOMINAL = FingerModel.from_config(load_pipeline().finger)
 FRACS = (0.2, 0.4, 0.6, 0.8)
@@ -70,20 +71,13 @@ def point_jacobian(model: FingerModel, theta: np.ndarray, link: int, c: float) -
     return np.array(cols).T
 
 
-def preshape(model: FingerModel, ta: float) -> tuple[np.ndarray, np.ndarray]:
-    X = model.transmission
-    theta = np.maximum(0.0, X * ta / model.stiffness_nmm_per_rad - model.preload_rad)
-    moving = ~model.elastic | (X * ta > model.stiffness_nmm_per_rad * model.preload_rad)
-    return theta, moving
-
-
 def pinned_equilibrium(model: FingerModel, ta0: float, link: int, c: float, ta: float):
     """θ minimising spring energy − T_a·θ_a with the first-contact surface point pinned.
 
     Joints on their stop at ta0 stay there. Returns θ (n,) and the object's force on the
     finger at the contact, (f_n, f_t) along (−n, −u), from the torque balance.
     """
-    theta0, moving = preshape(model, ta0)
+    theta0, moving = preshape_reference(model, ta0)
     idx = np.flatnonzero(moving)
     X, k, pre = model.transmission, model.stiffness_nmm_per_rad, model.preload_rad
     P0 = surface_point(model, theta0, link, c)
@@ -127,21 +121,6 @@ def pinned_equilibrium(model: FingerModel, ta0: float, link: int, c: float, ta: 
     return th, float(-F @ n), float(-F @ u)
 
 
-def random_model(rng: np.random.Generator, n: int) -> FingerModel:
-    elastic = rng.random(n) < 0.5
-    if elastic.all():
-        elastic[rng.integers(n)] = False
-    return FingerModel(
-        moment_arm_mm=rng.uniform(1.5, 6.0, n),
-        stiffness_nmm_per_rad=np.where(elastic, rng.uniform(5, 30, n), rng.uniform(40, 300, n)),
-        preload_rad=np.where(elastic, rng.uniform(0.1, 1.2, n), 0.0),
-        link_length_mm=rng.uniform(5, 30, n),
-        elastic=elastic,
-        phalanx=tuple(["MCP"] * n),
-        half_thickness_mm=float(rng.uniform(0.0, 6.0)),
-    )
-
-
 def flexure_finger(r, k, L, h) -> FingerModel:
     n = len(r)
     return FingerModel(r, k, np.zeros(n), L, np.zeros(n, bool), ("MCP",) * n, half_thickness_mm=h)
@@ -177,20 +156,14 @@ def test_tangential_row_open_finger_is_minus_half_thickness() -> None:
 
 
 @settings(max_examples=150, deadline=None)
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    n=st.integers(1, 8),
-    ta_scale=st.floats(0.2, 2.0),
-    frac=st.floats(0.02, 1.0),
-    data=st.data(),
-)
+@given(**RANDOM_CONTACT)
 def test_closed_form_equals_kkt_and_is_stiffer(seed, n, ta_scale, frac, data) -> None:
     rng = np.random.default_rng(seed)
-    model = random_model(rng, n)
+    model = random_model(rng, n, with_thickness=True)
     ta = ta_scale * max(float(breakaway_torques(model).max()), 1.0)
     link = data.draw(st.integers(1, n))
     c = frac * model.link_length_mm[link - 1]
-    theta, moving = preshape(model, ta)
+    theta, moving = preshape_reference(model, ta)
     _, dfn, dft, kc = contact_rates_sticking(model, theta, moving & model.elastic, link, c)
     kc, dfn, dft = float(kc), float(dfn), float(dft)
     kc_ref, dfn_ref, dft_ref = kc_sticking_kkt(model, ta, link, c)
@@ -222,7 +195,7 @@ def test_sticking_stiffer_than_sliding_nominal_everywhere(ta: float) -> None:
 def test_link1_sticking_equals_sliding_any_finger() -> None:
     rng = np.random.default_rng(5)
     for _ in range(30):
-        model = random_model(rng, int(rng.integers(1, 7)))
+        model = random_model(rng, int(rng.integers(1, 7)), with_thickness=True)
         ta = rng.uniform(0.3, 2.0) * max(float(breakaway_torques(model).max()), 1.0)
         c = np.linspace(0.05, 1, 7) * model.link_length_mm[0]
         np.testing.assert_allclose(
@@ -268,7 +241,7 @@ def test_kc_and_forces_match_pinned_energy_minimum(ta, link, frac) -> None:
     th_m, _, _ = pinned_equilibrium(NOMINAL, ta, link, c, ta - dT)
     kc_fd = 2 * dT / (X @ th_p - X @ th_m)
     assert float(kc_first_contact_sticking(NOMINAL, ta, link, c)) == pytest.approx(kc_fd, rel=1e-4)
-    theta, moving = preshape(NOMINAL, ta)
+    theta, moving = preshape_reference(NOMINAL, ta)
     _, dfn, dft, _ = contact_rates_sticking(NOMINAL, theta, moving & NOMINAL.elastic, link, c)
     assert fn_p > 0
     assert float(dfn) == pytest.approx(fn_p / dT, rel=1e-3)
@@ -365,7 +338,7 @@ def test_rigid_chain_below_every_breakaway() -> None:
 
 
 def test_stop_joints_do_not_move() -> None:
-    theta, moving = preshape(NOMINAL, 10.0)
+    theta, moving = preshape_reference(NOMINAL, 10.0)
     dth, _, _, _ = contact_rates_sticking(NOMINAL, theta, moving & NOMINAL.elastic, 6, 5.0)
     np.testing.assert_array_equal(dth[~moving], 0.0)
     assert np.all(np.isfinite(dth))
@@ -397,7 +370,7 @@ def test_friction_interpolates_between_sliding_and_sticking(ta, link, frac) -> N
     assert np.all((kc >= slide * (1 - 1e-12)) & (kc <= stick * (1 + 1e-12)))
     # friction opposes slip: the contact point slides along +u_i when the finger is pushed
     # back (f_t > 0), i.e. the slip velocity u·dP has the sign of the sticking df_t
-    theta, moving = preshape(NOMINAL, ta)
+    theta, moving = preshape_reference(NOMINAL, ta)
     _, _, dft, _ = contact_rates_sticking(NOMINAL, theta, moving & NOMINAL.elastic, link, c)
     mu = 0.5 * ratio
     s = np.sign(float(dft))
@@ -418,7 +391,7 @@ def test_friction_interpolates_between_sliding_and_sticking(ta, link, frac) -> N
 
 def test_sliding_rates_unchanged_by_friction_module() -> None:
     # the frictionless rates still come from contact_rates (normal row only)
-    theta, moving = preshape(NOMINAL, 16.0)
+    theta, moving = preshape_reference(NOMINAL, 16.0)
     _, df, kc = contact_rates(NOMINAL, theta, moving & NOMINAL.elastic, 7, 8.0)
     assert float(kc) == pytest.approx(float(kc_first_contact_friction(NOMINAL, 16.0, 7, 8.0, 0.0)))
     assert float(df) > 0
