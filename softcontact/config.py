@@ -228,7 +228,7 @@ class EstimateConfig:
     #: DIP fraction boundary between position A and B (docs/formats.md: 0.6).
     dip_ab_boundary: float = _frac(default=0.6)
     #: DIP position (A/B) posterior below this: status ambiguous (the A/B call is still made).
-    min_dip_confidence: float = _frac(default=0.65)
+    min_dip_confidence: float = _frac(default=0.8)
     #: Finger–object friction coefficients μ that K_c is classified under, with equal prior
     #: (docs/model.md §9): at each μ the contact sticks where its friction ratio allows and
     #: slips on the friction-cone edge elsewhere. ``[0.0]`` is the paper's frictionless

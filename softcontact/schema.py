@@ -97,6 +97,7 @@ CONTACTS = pa.schema(
         ("p_mcp", pa.float64()),  # phalanx probabilities
         ("p_pip", pa.float64()),
         ("p_dip", pa.float64()),
+        ("p_dip_a", pa.float64()),  # p(position A | DIP) (null unless the call is DIP)
         ("contact_mode", pa.string()),  # sliding | sticking (null without contact)
         ("p_sticking", pa.float64()),  # posterior probability of the sticking hypothesis
         ("contact_force_n", pa.float64()),  # Eq. 12 at the end of the K_c window

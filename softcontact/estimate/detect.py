@@ -51,7 +51,13 @@ from numpy.typing import NDArray
 
 from softcontact.config import ActuatorConfig, EstimateConfig, PipelineConfig
 from softcontact.estimate.classify import KcTable, classify_kc
-from softcontact.estimate.fitting import HingeFit, hinge_scan, kink_fit, line_fit
+from softcontact.estimate.fitting import (
+    HingeFit,
+    autocorrelation_inflation,
+    hinge_scan,
+    kink_fit,
+    line_fit,
+)
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -173,6 +179,7 @@ class FingerEstimate:
     #: explains K_c better (docs/model.md §9); None without contact.
     contact_mode: str | None = None
     p_sticking: float | None = None
+    p_dip_a: float | None = None
     contact_force_n: float | None = None
     #: Measured over model preshaping stiffness (``self_calibrate``); K_c and T_a at contact
     #: are divided by it. 1 when not corrected.
@@ -258,6 +265,16 @@ class ContactMeasurement:
     note: str = ""
 
 
+@dataclass(frozen=True)
+class ChangePoint:
+    """Step 3's result: the refined contact instant (index into the forward samples) and the
+    first and last candidate instants within one standard error of it (profile likelihood)."""
+
+    idx: int
+    lo: int
+    hi: int
+
+
 @_labelled_segments
 def estimate_finger(
     t_s: FloatArray,
@@ -309,13 +326,13 @@ def estimate_finger(
     rejected: list[str] = []
     for found in _confirmed(ctx, fm, scan):
         cfg = ctx.settings
-        kc_idx = _refine(
+        cp = _refine(
             found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
             cfg.pre_window_nmm, cfg.kc_window_nmm,
         )  # fmt: skip
-        meas = _measured_kc(ctx, fm, kc_idx)
+        meas = _measured_kc(ctx, fm, cp)
         if meas.outcome == "rejected":
-            rejected.append(f"t = {fm.tt[kc_idx]:.3f} s (K_c {meas.kc_nmm_per_rad:.2f})")
+            rejected.append(f"t = {fm.tt[cp.idx]:.3f} s (K_c {meas.kc_nmm_per_rad:.2f})")
             continue
         _fill_contact(est, ctx, fm, meas)
         return est
@@ -504,29 +521,44 @@ def _measure_contact(
     )
 
 
-def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> ContactMeasurement:
-    """Step 4 with the window chosen by what was touched: the paper's ``kc_window_nmm``, then,
-    for a contact whose K_c is below ``soft_kc_ratio`` × the preshaping stiffness (an MCP or
-    PIP contact: its stiffness barely rises after contact, so a longer secant adds little
-    bias but averages far more noise), the longer ``kc_window_soft_nmm`` when the log has it.
+def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> ContactMeasurement:
+    """Step 4 with the window chosen by what was touched, and with the contact instant's own
+    uncertainty in the SD.
 
-    The longer secant is kept only if it agrees with the short one within two standard
-    errors of their difference (√(σ_short² − σ_long²), the short window's samples being part
-    of the long one's): a stiffness that changes over the longer window — a contact next to
-    a joint sliding onto the link before it, a second contact — is not the first-contact K_c.
+    The window: the paper's ``kc_window_nmm``, then, for a contact whose K_c is below
+    ``soft_kc_ratio`` × the preshaping stiffness (an MCP or PIP contact: its stiffness
+    barely rises after contact, so a longer secant adds little bias but averages far more
+    noise), the longer ``kc_window_soft_nmm`` when the log has it. The longer secant is
+    kept only if it agrees with the short one within two standard errors of their
+    difference (√(σ_short² − σ_long²), the short window's samples being part of the long
+    one's): a stiffness that changes over the longer window — a contact next to a joint
+    sliding onto the link before it, a second contact — is not the first-contact K_c.
+
+    The instant: K_c is measured again from the first and the last instant the change
+    point's profile likelihood keeps within one standard error (:func:`_refine`); half their
+    difference is added in quadrature. Where the hinge is weak (an MCP contact barely
+    stiffens the finger) the window's start is uncertain by a good part of the window, and
+    the fit's SD alone would make a confident call of a K_c that is not that precise.
     """
     cfg = ctx.settings
-    meas = _measure_contact(ctx, fm, kc_idx, cfg.kc_window_nmm)
+    meas = _measure_contact(ctx, fm, cp.idx, cfg.kc_window_nmm)
+    window = cfg.kc_window_nmm
     soft = meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad
-    if meas.outcome != "ok" or not soft or cfg.kc_window_soft_nmm <= cfg.kc_window_nmm:
+    if meas.outcome == "ok" and soft and cfg.kc_window_soft_nmm > cfg.kc_window_nmm:
+        longer = _measure_contact(ctx, fm, cp.idx, cfg.kc_window_soft_nmm)
+        if longer.outcome == "ok":
+            var = meas.kc_sd_nmm_per_rad**2 - longer.kc_sd_nmm_per_rad**2
+            se = math.sqrt(max(var, 0.25 * meas.kc_sd_nmm_per_rad**2))
+            if abs(longer.kc_nmm_per_rad - meas.kc_nmm_per_rad) <= 2.0 * se:
+                meas, window = longer, cfg.kc_window_soft_nmm
+    if meas.outcome != "ok" or cp.hi <= cp.lo:
         return meas
-    longer = _measure_contact(ctx, fm, kc_idx, cfg.kc_window_soft_nmm)
-    if longer.outcome != "ok":
+    ends = [_measure_contact(ctx, fm, i, window) for i in (cp.lo, cp.hi)]
+    kcs = [e.kc_nmm_per_rad for e in ends if e.outcome != "too_short"]
+    if len(kcs) < 2 or not all(math.isfinite(k) for k in kcs):
         return meas
-    var = meas.kc_sd_nmm_per_rad**2 - longer.kc_sd_nmm_per_rad**2
-    se = math.sqrt(max(var, 0.25 * meas.kc_sd_nmm_per_rad**2))
-    agree = abs(longer.kc_nmm_per_rad - meas.kc_nmm_per_rad) <= 2.0 * se
-    return longer if agree else meas
+    spread = 0.5 * abs(kcs[1] - kcs[0])
+    return replace(meas, kc_sd_nmm_per_rad=math.hypot(meas.kc_sd_nmm_per_rad, spread))
 
 
 def _fill_contact(
@@ -617,11 +649,12 @@ def _refine(
     m: int,
     W_pre: float,
     W_post: float,
-) -> int:
-    """Change point near a detection: a joint hinge of T_a(θ_a) and θ_a(time in motion)."""
-    kc_idx = found
+) -> ChangePoint:
+    """Change point near a detection: a joint hinge of T_a(θ_a) and θ_a(time in motion),
+    with the candidates its profile likelihood keeps within one standard error."""
+    cp = ChangePoint(found, found, found)
     for _ in range(2):
-        tk = env[kc_idx]
+        tk = env[cp.idx]
         wlo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
         whi = min(int(_first_at_least(env, np.array([tk + W_post]))[0]) + 1, m)
         cand_lo = max(int(_first_at_least(env, np.array([tk - 0.75 * W_pre]))[0]), wlo + 5)
@@ -629,27 +662,50 @@ def _refine(
         if cand_hi <= cand_lo:
             break
         kk = np.arange(cand_lo, cand_hi, dtype=np.int64) - wlo
-        lo_a = np.zeros(kk.shape, dtype=np.int64)
-        hi_a = np.full(kk.shape, whi - wlo, dtype=np.int64)
         w = slice(wlo, whi)
-        plane = hinge_scan(thraw[w], traw[w], kk, lo_a, hi_a)
-        timed = hinge_scan(t_move[w], thraw[w], kk, lo_a, hi_a)
-        # A contact slows the motion; a hinge where θ_a speeds up (a restart) tells nothing.
-        t_rss = timed.rss
-        finite = np.isfinite(t_rss)
-        if np.any(finite):
-            t_rss = np.where(timed.slope_post < timed.slope_pre, t_rss, np.max(t_rss[finite]))
-        score = np.log(np.maximum(plane.rss, 1e-300)) + np.log(np.maximum(t_rss, 1e-300))
-        # Only stiffening hinges are contacts.
-        score = np.where(plane.slope_post > plane.slope_pre, score, np.inf)
+        score, plane = _hinge_score(thraw[w], traw[w], t_move[w], kk, whi - wlo)
         if not np.any(np.isfinite(score)):
             break
-        new = int(kk[int(np.argmin(score))] + wlo)
-        moved = abs(new - kc_idx)
-        kc_idx = new
+        best = int(np.argmin(score))
+        n_eff = _effective_n(thraw[w], traw[w], plane, best, int(kk[best]))
+        kept = kk[score <= score[best] + 1.0 / n_eff]
+        moved = abs(int(kk[best]) + wlo - cp.idx)
+        cp = ChangePoint(int(kk[best]) + wlo, int(kept.min()) + wlo, int(kept.max()) + wlo)
         if moved < 10:  # recentring the windows on a few samples' shift changes nothing
             break
-    return kc_idx
+    return cp
+
+
+def _hinge_score(
+    th: FloatArray, ta: FloatArray, t_move: FloatArray, kk: NDArray[np.int64], n: int
+) -> tuple[FloatArray, HingeFit]:
+    """−2/n × the log-likelihood (up to a constant) of a stiffening hinge at each candidate
+    ``kk``: the T_a(θ_a) hinge's and the θ_a(time in motion) hinge's log RSS, summed."""
+    lo_a = np.zeros(kk.shape, dtype=np.int64)
+    hi_a = np.full(kk.shape, n, dtype=np.int64)
+    plane = hinge_scan(th, ta, kk, lo_a, hi_a)
+    timed = hinge_scan(t_move, th, kk, lo_a, hi_a)
+    # A contact slows the motion; a hinge where θ_a speeds up (a restart) tells nothing.
+    t_rss = timed.rss
+    finite = np.isfinite(t_rss)
+    if np.any(finite):
+        t_rss = np.where(timed.slope_post < timed.slope_pre, t_rss, np.max(t_rss[finite]))
+    score = np.log(np.maximum(plane.rss, 1e-300)) + np.log(np.maximum(t_rss, 1e-300))
+    # Only stiffening hinges are contacts.
+    return np.where(plane.slope_post > plane.slope_pre, score, np.inf), plane
+
+
+def _effective_n(th: FloatArray, ta: FloatArray, plane: HingeFit, best: int, k: int) -> float:
+    """Independent samples behind the best T_a(θ_a) hinge (at sample ``k``): n over the
+    AR(1) variance inflation² of its residuals (filtered, lagged signals are strongly
+    correlated from sample to sample)."""
+    d = th - th[k]
+    fit = (
+        plane.value[best]
+        + plane.slope_pre[best] * np.minimum(d, 0.0)
+        + plane.slope_post[best] * np.maximum(d, 0.0)
+    )
+    return th.size / autocorrelation_inflation(ta - fit) ** 2
 
 
 def _classify_into(
@@ -689,6 +745,7 @@ def _classify_into(
     est.p_dip = cls.probabilities["DIP"]
     est.contact_mode = cls.contact_mode
     est.p_sticking = cls.p_sticking
+    est.p_dip_a = cls.p_dip_a
     if cls.out_of_range:
         est.status = "kc_out_of_range"
         est.message = (

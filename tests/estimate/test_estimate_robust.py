@@ -102,10 +102,24 @@ def assert_right(e, case, *, t_contact_s=None, tol_s=None, ab=True) -> None:
         assert e.status == "ok"
         return
     assert e.contact_detected, f"contact missed: {e.status} {e.message}"
-    assert e.status == "ok", f"{e.status}: {e.message}"
+    assert e.status == "ok" or _friction_ambiguous_dip(e), f"{e.status}: {e.message}"
     assert e.phalanx == ph
     if ab:
         assert e.dip_position == _dip_ab(case)
+
+
+def _friction_ambiguous_dip(e) -> bool:
+    """A DIP position left ambiguous because the object's friction is not known: a sticking
+    contact at A is as stiff as a sliding one further out, so with the default friction
+    hypotheses (μ 0-0.6) a precisely measured position-B K_c keeps p(B) near 0.75. Still
+    the right best guess, and more likely than not."""
+    mus = CFG.estimate.friction_coefficients
+    return (
+        e.status == "ambiguous"
+        and len(mus) > 1
+        and e.message.startswith("DIP position")
+        and max(e.p_dip_a, 1.0 - e.p_dip_a) > 0.5
+    )
 
 
 def _sim(case, drive, *, noise_a=0.002, seed=0, efficiency=None, est_cfg=CFG, **kw):
@@ -132,6 +146,18 @@ def test_noise_0p5ma_everything_right(drive, case):
     for seed in (0, 1):
         e, tr = _sim(case, drive, noise_a=0.0005, seed=seed)
         assert_right(e, case, t_contact_s=tr.t_contact_s, tol_s=0.02)
+
+
+@pytest.mark.parametrize("drive", DRIVES)
+def test_dip_b_confident_when_the_object_is_known_frictionless(drive):
+    """The DIP A/B ambiguity above is the friction's: told that the contact slides
+    (``friction_coefficients = [0]``), the same precise K_c gives a confident B."""
+    est = dataclasses.replace(CFG.estimate, friction_coefficients=(0.0,), friction_prior=())
+    e, _ = _sim(DIP_B, drive, noise_a=0.0005, est_cfg=CFG.replace(estimate=est))
+    assert (e.status, e.dip_position) == ("ok", "B"), e.message
+    assert e.p_dip_a < 0.05
+    e_mu, _ = _sim(DIP_B, drive, noise_a=0.0005)
+    assert e_mu.dip_position == "B" and e_mu.p_dip_a > e.p_dip_a
 
 
 @pytest.mark.parametrize("drive", DRIVES)
@@ -644,3 +670,24 @@ def test_dip_pip_overlap_is_ambiguous(fraction, ta_contact):
             assert e.p_pip > 0.05
             assert e.p_dip > 0.05
             assert_honest(e, "DIP", t_contact_s=lg.t_contact_s, tol_s=0.03)
+
+
+# --------------------------------------------------------------------------------------
+# Calibrated uncertainty
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("drive", DRIVES)
+def test_kc_sd_covers_the_error_of_a_weak_hinge(drive):
+    """An MCP contact barely stiffens the finger, so at 5 mA its instant is uncertain by a
+    good part of the K_c window, and so is K_c. Its reported SD must cover the real error
+    (against the model's K_c at the true contact): z-scores of about unit spread, none far
+    out over 16 noise draws (measured: RMS 0.93 ramp, 1.15 servo; max 3.0)."""
+    z = []
+    for seed in range(16):
+        e, tr = _sim(MCP, drive, noise_a=0.005, seed=100 + seed)
+        assert e.contact_detected, e.message
+        z.append((e.kc_measured_nmm_per_rad - tr.kc_model_nmm_per_rad) / e.kc_sd_nmm_per_rad)
+    z = np.asarray(z)
+    assert np.sqrt(np.mean(z**2)) < 1.3, np.round(z, 2)
+    assert np.max(np.abs(z)) < 3.5, np.round(z, 2)

@@ -144,6 +144,7 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
             "p_mcp": None,
             "p_pip": None,
             "p_dip": None,
+            "p_dip_a": None,
             "contact_mode": "sliding" if detected else None,
             "p_sticking": 0.0 if detected else None,
             "contact_force_n": None,
