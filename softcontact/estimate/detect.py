@@ -53,10 +53,13 @@ from softcontact.config import ActuatorConfig, EstimateConfig, PipelineConfig
 from softcontact.estimate.classify import KcTable, classify_kc
 from softcontact.estimate.fitting import (
     HingeFit,
+    LineFit,
     autocorrelation_inflation,
     hinge_scan,
     kink_fit,
     line_fit,
+    noise_sd,
+    slope_sd_lagged,
 )
 from softcontact.model import (
     FingerModel,
@@ -236,6 +239,10 @@ class ForwardMotion:
     env: FloatArray  # running maximum of tf, N·mm
     #: First sample past the model's breakaway (every joint turning).
     r0: int
+    #: White-noise SD of the unlagged, unfiltered T_a over the closing (N·mm) and the log's
+    #: sample step (s): with the lag they fix the noise correlation of ``traw``.
+    noise_nmm: float = float("nan")
+    step_s: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -392,6 +399,7 @@ def _forward_motion(
     if idx.size < 30:
         return "too few samples of forward motion in the closing"
     ta_lag, traw_lag = _lagged_torques(ctx, t, cur, ta_f, dirn)
+    noise = noise_sd(_raw_torque(ctx, cur[i0 : i_end + 1], dirn[i0 : i_end + 1]))
     # The ingested T_a is filter(current)·gain − gain·i_f·sgn; on the forward samples the
     # motor turns forward, so the friction sign is +1 whatever the dead band said.
     flicker = ctx.gain_nmm_per_a * ctx.friction_current_a * (dirn[idx] - 1.0)
@@ -413,6 +421,8 @@ def _forward_motion(
         t_move=t_move,
         env=np.maximum.accumulate(tf),
         r0=r0,
+        noise_nmm=noise,
+        step_s=float(np.median(np.diff(t))),
     )
 
 
@@ -494,7 +504,7 @@ def _measure_contact(
     if post_hi >= m or rise < 0.95 * W_post:
         return base
     post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
-    k_meas, k_sd = post_fit.slope, post_fit.slope_sd
+    k_meas, k_sd = post_fit.slope, _slope_sd(ctx, fm, post, post_fit)
     if cfg.kc_fit in ("tangent", "hinge"):
         win = slice(pre.start, post.stop)
         kink = kink_fit(thraw[win], traw[win], x0=theta_c, curved=cfg.kc_fit == "tangent")
@@ -503,7 +513,7 @@ def _measure_contact(
     pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
     if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
         g = pre_fit.slope / ctx.kt_nmm_per_rad
-        g_sd = pre_fit.slope_sd / ctx.kt_nmm_per_rad
+        g_sd = _slope_sd(ctx, fm, pre, pre_fit) / ctx.kt_nmm_per_rad
         if not 0.5 <= g <= 2.0:
             note = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
             g, g_sd = 1.0, 0.0
@@ -629,14 +639,30 @@ def _lagged_torques(
     """Filtered and unfiltered T_a (N·mm), friction-compensated by direction, each passed
     through the finger's lag (:func:`softcontact.signal.dynamics.first_order_lag`): the
     finger is on its quasi-static curve at the lagged torque."""
-    i_f = np.where(dirn > 0, ctx.friction_current_a, ctx.friction_opening_a)
-    traw = ctx.gain_nmm_per_a * (cur - i_f * dirn)
+    traw = _raw_torque(ctx, cur, dirn)
     if ctx.lag_s <= 0:
         return ta_f, traw
     return (
         first_order_lag(ta_f, t, tau_s=ctx.lag_s),
         first_order_lag(traw, t, tau_s=ctx.lag_s),
     )
+
+
+def _raw_torque(ctx: EstimatorContext, cur: FloatArray, dirn: FloatArray) -> FloatArray:
+    """Unfiltered T_a (N·mm) of the current, friction-compensated by direction."""
+    i_f = np.where(dirn > 0, ctx.friction_current_a, ctx.friction_opening_a)
+    return ctx.gain_nmm_per_a * (cur - i_f * dirn)
+
+
+def _slope_sd(ctx: EstimatorContext, fm: ForwardMotion, sl: slice, fit: LineFit) -> float:
+    """The SD of a line fit's slope on the forward samples ``sl``: the larger of the fit's
+    own (residuals, AR(1)-inflated) and the one the current noise has through the lag
+    (:func:`softcontact.estimate.fitting.slope_sd_lagged`): the residuals of a window only
+    a few lag times long understate the lagged noise."""
+    known = slope_sd_lagged(
+        fm.thraw[sl], fm.idx[sl], sigma=fm.noise_nmm, step_s=fm.step_s, tau_s=ctx.lag_s
+    )
+    return float(np.nanmax([fit.slope_sd, known]))
 
 
 def _refine(

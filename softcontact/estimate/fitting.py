@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from softcontact.signal.dynamics import first_order_lag_adjoint
+
 __all__ = [
     "HingeFit",
     "KinkFit",
@@ -24,6 +26,7 @@ __all__ = [
     "kink_fit",
     "line_fit",
     "noise_sd",
+    "slope_sd_lagged",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -190,6 +193,36 @@ def autocorrelation_inflation(r: FloatArray) -> float:
     if rho <= 2.0 / np.sqrt(r.size):
         return 1.0
     return float(np.sqrt((1.0 + rho) / (1.0 - rho)))
+
+
+def slope_sd_lagged(
+    x: FloatArray, idx: IntArray, *, sigma: float, step_s: float, tau_s: float
+) -> float:
+    """SD of the least-squares slope of y on ``x`` when y is a signal with white noise of SD
+    ``sigma`` passed through the first-order lag τ, and the fit uses the samples ``idx``
+    (increasing indices into the signal's uniform grid of step ``step_s``).
+
+    The slope is wᵀy with w = (x − x̄)/Sxx; its SD is σ·‖Lᵀw‖ (the lag's adjoint,
+    :func:`softcontact.signal.dynamics.first_order_lag_adjoint`), exact for the lag's
+    correlation however few correlation times the window spans, where a correlation
+    estimated from the fit's own residuals falls short. τ = 0: σ/√Sxx.
+    """
+    x = np.asarray(x, dtype=float)
+    idx = np.asarray(idx, dtype=np.int64)
+    if x.size < 3 or not sigma > 0:
+        return float("nan")
+    dx = x - x.mean()
+    sxx = float(dx @ dx)
+    if sxx <= 0:
+        return float("nan")
+    if tau_s <= 0:
+        return float(sigma / np.sqrt(sxx))
+    # The adjoint spreads w backwards in time; 20 τ before the window it is e⁻²⁰ of itself.
+    lo = max(int(idx[0]) - int(np.ceil(20.0 * tau_s / step_s)), 0)
+    wf = np.zeros(int(idx[-1]) - lo + 1)
+    wf[idx - lo] = dx / sxx
+    z = first_order_lag_adjoint(wf, step_s=step_s, tau_s=tau_s)
+    return float(sigma * np.sqrt(z @ z))
 
 
 def noise_sd(y: FloatArray) -> float:

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
-__all__ = ["first_order_lag"]
+__all__ = ["first_order_lag", "first_order_lag_adjoint"]
 
 FloatArray = NDArray[np.float64]
 
@@ -73,6 +73,26 @@ def first_order_lag(x: ArrayLike, t_s: ArrayLike, *, tau_s: float) -> FloatArray
     c = tau_s * -np.expm1(-dt / tau_s) / dt
     u = (1.0 - c) * xv[1:] + (c - a) * xv[:-1]
     return np.concatenate([[xv[0]], _linear_recurrence(a, u, float(xv[0]))])
+
+
+def first_order_lag_adjoint(w: ArrayLike, *, step_s: float, tau_s: float) -> FloatArray:
+    """Lᵀw for L the constant-step :func:`first_order_lag` (a linear map of its input, the
+    start at rest aside): the same filter run backwards in time.
+
+    Its use: a linear statistic wᵀy of a lagged signal y = Lx whose input carries white noise
+    of SD σ has the SD σ·‖Lᵀw‖, whatever the correlation the lag puts between samples.
+
+    Parameters
+    ----------
+    w : (n,) weights on consecutive samples (zeros where a sample does not take part).
+    step_s, tau_s : the sample interval and the time constant τ, s; τ ≤ 0 returns ``w``.
+    """
+    wv = np.asarray(w, dtype=np.float64)
+    if tau_s <= 0 or wv.size < 2:
+        return wv.copy()
+    a = float(np.exp(-step_s / tau_s))
+    c = tau_s * (1.0 - a) / step_s
+    return np.asarray(lfilter([1.0 - c, c - a], [1.0, -a], wv[::-1])[::-1], dtype=np.float64)
 
 
 def _linear_recurrence(a: FloatArray, u: FloatArray, y0: float) -> FloatArray:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from softcontact.estimate.classify import KcTable, classify_kc, model_kc_grid
-from softcontact.estimate.fitting import hinge_scan, line_fit, noise_sd
+from softcontact.estimate.fitting import hinge_scan, line_fit, noise_sd, slope_sd_lagged
 from softcontact.model import FingerModel
 from tests.estimate.conftest import CFG, kc_closed_form
 
@@ -131,3 +131,23 @@ def test_model_grid_shape():
     g = model_kc_grid(MODEL, 16.0, fr)
     assert g.shape == (7, 2)
     assert g[6, 0] == pytest.approx(28.012, abs=1e-3)
+
+
+@pytest.mark.parametrize("tau_s", [0.0, 0.02, 0.2])
+def test_slope_sd_through_the_lag_matches_monte_carlo(tau_s):
+    """The SD of a fitted slope when white noise went through the lag τ, against 1500 noise
+    draws fitted with numpy's polyfit: within the Monte-Carlo error (~2 %), however short
+    the window is against τ (0.4 s at 1 kHz; τ = 0.2 s leaves two lag times)."""
+    from softcontact.signal.dynamics import first_order_lag
+
+    rng = np.random.default_rng(11)
+    n, step = 2600, 1e-3
+    t = np.arange(n) * step
+    idx = np.arange(2000, 2400)
+    x = np.linspace(0.0, 0.05, idx.size) ** 1.1
+    slopes = [
+        np.polyfit(x, first_order_lag(rng.normal(0.0, 0.7, n), t, tau_s=tau_s)[idx], 1)[0]
+        for _ in range(1500)
+    ]
+    sd = slope_sd_lagged(x, idx, sigma=0.7, step_s=step, tau_s=tau_s)
+    assert sd == pytest.approx(float(np.std(slopes)), rel=0.06)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softcontact.signal.dynamics import first_order_lag
+from softcontact.signal.dynamics import first_order_lag, first_order_lag_adjoint
 
 
 def test_zero_tau_is_identity():
@@ -57,3 +57,18 @@ def test_sine_gain_and_phase():
     late = t > 3.0
     gain, phase = 1.0 / np.hypot(1.0, w * tau), -np.arctan(w * tau)
     np.testing.assert_allclose(y[late], gain * np.sin(w * t[late] + phase), atol=1e-6)
+
+
+def test_lag_adjoint_is_the_transpose_of_the_lag():
+    """⟨Lx, w⟩ = ⟨x, Lᵀw⟩ for random x and w (the lag's matrix built column by column from
+    unit impulses would be the slow way; the inner-product identity is the definition)."""
+    rng = np.random.default_rng(3)
+    n, step, tau = 400, 1e-3, 0.03
+    t = np.arange(n) * step
+    for _ in range(3):
+        x = rng.normal(size=n)
+        x[0] = 0.0  # the lag starts at rest at x[0]: the affine part vanishes
+        w = rng.normal(size=n)
+        lhs = float(first_order_lag(x, t, tau_s=tau) @ w)
+        rhs = float(x @ first_order_lag_adjoint(w, step_s=step, tau_s=tau))
+        assert lhs == pytest.approx(rhs, rel=1e-9, abs=1e-9)
