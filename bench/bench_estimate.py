@@ -52,7 +52,10 @@ def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
     per_log = metrics.per_log_table(
         inputs.read_contacts(est),
         inputs.read_labels(
-            corpus / "labels.csv", link_phalanx=model.phalanx, default_finger=cfg.finger.name
+            corpus / "labels.csv",
+            link_phalanx=model.phalanx,
+            default_finger=cfg.finger.name,
+            dip_boundary=cfg.estimate.dip_ab_boundary,
         ),
         inputs.read_truth(corpus / "truth.csv"),
         model,

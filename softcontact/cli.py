@@ -4,13 +4,16 @@ Each command parses its options, loads the pipeline file, calls the stage's ``ru
 function and prints its :class:`~softcontact.results.CommandResult`: the plain-text summary
 on stdout, or with ``--json`` the machine summary. Errors of the
 :class:`~softcontact.errors.SoftcontactError` family become one line on stderr and their
-exit code (2 for usage and pipeline errors); nothing else is caught here.
+exit code (2 for usage and pipeline errors). SIGINT and SIGTERM unwind the command (its
+staging is removed, nothing half-done is published) and exit 130 / 143 with one line saying
+what of the run was published. Nothing else is caught here.
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import signal
 import sys
 from collections.abc import Callable
 from enum import StrEnum
@@ -19,7 +22,7 @@ from typing import Annotated, Any
 
 import typer
 
-from softcontact.errors import SoftcontactError, UsageError
+from softcontact.errors import Interrupted, SoftcontactError, UsageError
 from softcontact.results import CommandResult
 
 app = typer.Typer(
@@ -47,6 +50,19 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON summary on s
 ForceOpt = Annotated[
     bool, typer.Option("--force", help="Redo work even where inputs and pipeline are unchanged.")
 ]
+WaitOpt = Annotated[
+    bool,
+    typer.Option("--wait", help="Wait while another softcontact writes --out (default: exit 1)."),
+]
+
+
+def _interrupted_line() -> str:
+    from softcontact.io.stagefolder import published
+
+    done = published()
+    if not done:
+        return "interrupted: nothing of this run was published"
+    return f"interrupted: published {', '.join(str(p) for p in done)}; nothing else of this run was"
 
 
 def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
@@ -59,6 +75,10 @@ def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
         except SoftcontactError as exc:
             typer.echo(f"softcontact: error: {exc}", err=True)
             raise typer.Exit(exc.exit_code) from None
+        except (Interrupted, KeyboardInterrupt) as exc:
+            typer.echo(f"softcontact: {_interrupted_line()}", err=True)
+            code = exc.exit_code if isinstance(exc, Interrupted) else 128 + signal.SIGINT
+            raise typer.Exit(code) from None
 
     return wrapper
 
@@ -191,14 +211,16 @@ def ingest(
     out: OutOpt,
     pipeline: PipelineOpt = None,
     force: ForceOpt = False,
+    wait: WaitOpt = False,
     json_: JsonOpt = False,
 ) -> None:
     """Read motor logs into actuation torque T_a and actuator angle θ_a."""
     from softcontact.ingest.commands import run_ingest
     from softcontact.progress import RichProgress
 
+    cfg = _load(pipeline)
     with RichProgress() as progress:
-        result = run_ingest(_existing(paths), _load(pipeline), out, force=force, progress=progress)
+        result = run_ingest(_existing(paths), cfg, out, force=force, progress=progress, wait=wait)
     _emit(result, json_)
 
 
@@ -209,6 +231,7 @@ def estimate(
     out: OutOpt,
     pipeline: PipelineOpt = None,
     force: ForceOpt = False,
+    wait: WaitOpt = False,
     json_: JsonOpt = False,
 ) -> None:
     """Detect contact, name the phalanx and the DIP position: contacts.parquet and traces."""
@@ -216,8 +239,9 @@ def estimate(
     from softcontact.progress import RichProgress
 
     _existing([ingested])
+    cfg = _load(pipeline)
     with RichProgress() as progress:
-        result = run_estimate(ingested, _load(pipeline), out, force=force, progress=progress)
+        result = run_estimate(ingested, cfg, out, force=force, progress=progress, wait=wait)
     _emit(result, json_)
 
 
@@ -233,14 +257,16 @@ def report(
     max_traces: Annotated[
         int, typer.Option("--max-traces", min=0, help="Trace plots for at most this many logs.")
     ] = 12,
+    wait: WaitOpt = False,
     json_: JsonOpt = False,
 ) -> None:
     """Success rates, K_c against the model, traces: parquet, PNG and index.html."""
     from softcontact.report.commands import run_report
 
     _existing([estimates] + ([labels] if labels else []))
+    cfg = _load(pipeline)
     _emit(
-        run_report(estimates, _load(pipeline), out, labels=labels, max_traces=max_traces),
+        run_report(estimates, cfg, out, labels=labels, max_traces=max_traces, wait=wait),
         json_,
     )
 
@@ -260,6 +286,7 @@ def run(
     max_traces: Annotated[
         int, typer.Option("--max-traces", min=0, help="Trace plots for at most this many logs.")
     ] = 12,
+    wait: WaitOpt = False,
     json_: JsonOpt = False,
 ) -> None:
     """Ingest, estimate and report in one go: OUT/ingested, OUT/estimates, OUT/report."""
@@ -267,15 +294,17 @@ def run(
     from softcontact.runner import run_all
 
     _existing(list(paths) + ([labels] if labels else []))
+    cfg = _load(pipeline)
     with RichProgress() as progress:
         result = run_all(
             paths,
-            _load(pipeline),
+            cfg,
             out,
             labels=labels,
             force=force,
             max_traces=max_traces,
             progress=progress,
+            wait=wait,
         )
     _emit(result, json_)
 
@@ -302,9 +331,16 @@ def calibrate(
     _emit(run_calibrate(logs, _load(pipeline), out, finger=finger), json_)
 
 
+def _raise_interrupted(signum: int, _frame: object) -> None:
+    raise Interrupted(signum)
+
+
 def main() -> None:
     """Console-script entry point. Usage errors exit 2 (typer's own handling); the package's
-    errors are mapped by each command's guard; Ctrl-C exits 130."""
+    errors are mapped by each command's guard; SIGINT exits 130 and SIGTERM 143, after the
+    command has removed its staging."""
+    signal.signal(signal.SIGINT, _raise_interrupted)
+    signal.signal(signal.SIGTERM, _raise_interrupted)
     app(prog_name="softcontact")
 
 

@@ -5,7 +5,8 @@ catches that family only, prints its one-line message to stderr and exits with i
 ``exit_code``. Anything else escaping is a bug.
 
 Exit codes (as the mcap CLI): 0 all good, 1 failed, 2 bad usage or configuration,
-3 partial (some inputs unreadable; what was readable was processed and reported).
+3 partial (some inputs unreadable; what was readable was processed and reported), 128 + the
+signal's number when interrupted (130 SIGINT, 143 SIGTERM).
 
 Hierarchy::
 
@@ -16,6 +17,9 @@ Hierarchy::
     │   └── ReaderError         exit 1   a motor log cannot be parsed
     ├── ModelError              exit 1   a model quantity is undefined for these arguments
     └── OutputError             exit 1   an output cannot be written
+
+    Interrupted (a BaseException, like KeyboardInterrupt, so that no ``except Exception``
+    swallows it): SIGINT or SIGTERM arrived; exit 128 + signal number.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ __all__ = [
     "EXIT_USAGE",
     "ConfigError",
     "InputError",
+    "Interrupted",
     "ModelError",
     "OutputError",
     "ReaderError",
@@ -82,3 +87,12 @@ class ModelError(SoftcontactError):
 
 class OutputError(SoftcontactError):
     """An output cannot be written (existing non-empty folder without --force, disk full)."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: unwind (staging is removed on the way) and exit."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        self.exit_code = 128 + signum
+        super().__init__(f"signal {signum}")

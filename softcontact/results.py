@@ -7,12 +7,13 @@ callers get the same object, so anything the CLI can do, code can too.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
 from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL
 
-__all__ = ["CommandResult", "exit_code_for"]
+__all__ = ["CommandResult", "exit_code_for", "warn_stderr"]
 
 
 @dataclass(frozen=True)
@@ -28,3 +29,9 @@ def exit_code_for(n_ok: int, n_bad: int) -> int:
     if n_bad == 0:
         return EXIT_OK
     return EXIT_PARTIAL if n_ok > 0 else EXIT_FAILED
+
+
+def warn_stderr(line: str) -> None:
+    """The default destination of a command's one-line warnings and notes: stderr."""
+    sys.stderr.write(f"softcontact: {line}\n")
+    sys.stderr.flush()

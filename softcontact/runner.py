@@ -1,26 +1,25 @@
 """`softcontact run`: ingest, estimate and report in one go.
 
 ``OUT/ingested``, ``OUT/estimates`` and ``OUT/report`` are written by the three stages as if
-run one after another; the exit code follows ingest's rule (0 all logs read, 3 some failed
-or were partial, 1 none readable) and the report is made from whatever was readable.
+run one after another, each publishing its folder whole; OUT itself holds the run's
+``manifest.json`` and is locked for the whole run (:mod:`softcontact.io.stagefolder`). The
+exit code follows ingest's rule (0 all logs read, 3 some failed or were partial, 1 none
+readable) and the report is made from whatever was readable.
 """
 
 from __future__ import annotations
 
-import json
-import time
 from pathlib import Path
 
-from softcontact import __version__
 from softcontact.config import PipelineConfig
 from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL
-from softcontact.io.atomic import MANIFEST, atomic_file, check_output_dir
+from softcontact.io.stagefolder import check_ours, clean_stale, folder_lock, write_manifest
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult
 
-__all__ = ["run_all"]
+__all__ = ["STAGE", "run_all"]
 
-KIND = "softcontact run"
+STAGE = "run"
 
 
 def run_all(
@@ -32,29 +31,32 @@ def run_all(
     force: bool = False,
     max_traces: int = 12,
     progress: Progress = NULL,
+    wait: bool = False,
 ) -> CommandResult:
     """Run the whole pipeline on ``paths`` into ``out``; see the module docstring."""
+    out = Path(out)
+    with folder_lock(out, wait=wait):
+        check_ours(out, STAGE)
+        clean_stale(out.parent)
+        out.mkdir(parents=True, exist_ok=True)
+        inputs = [str(p) for p in paths] + ([str(labels)] if labels else [])
+        write_manifest(out, stage=STAGE, cfg=cfg, inputs=inputs)
+        return _stages(paths, cfg, out, labels, force, max_traces, progress)
+
+
+def _stages(
+    paths: list[Path],
+    cfg: PipelineConfig,
+    out: Path,
+    labels: Path | None,
+    force: bool,
+    max_traces: int,
+    progress: Progress,
+) -> CommandResult:
     from softcontact.estimate.commands import run_estimate
     from softcontact.ingest.commands import run_ingest
     from softcontact.report.commands import run_report
 
-    out = Path(out)
-    check_output_dir(out, KIND)
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_file(out / MANIFEST) as tmp:
-        tmp.write_text(
-            json.dumps(
-                {
-                    "written_by": KIND,
-                    "version": __version__,
-                    "inputs": [str(p) for p in paths],
-                    "pipeline": cfg.source,
-                    "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                },
-                indent=2,
-            ),
-            encoding="utf-8",
-        )
     ing = run_ingest(list(paths), cfg, out / "ingested", force=force, progress=progress)
     texts = [ing.text]
     summary: dict[str, object] = {"out": str(out), "ingest": ing.summary}

@@ -4,10 +4,13 @@ Readers, writers and stages import these so that a column is named and typed in 
 
 Folder layouts::
 
-    INGESTED/logs.parquet                    one row per (log, finger): LOGS
-    INGESTED/samples/log_id=<id>/*.parquet   per-sample actuation table: SAMPLES
-    ESTIMATES/contacts.parquet               one row per (log, finger): CONTACTS
-    ESTIMATES/traces/log_id=<id>/*.parquet   per-sample traces: TRACES
+    INGESTED/logs.parquet                  one row per (log, finger): LOGS
+    INGESTED/samples/<partition>/*.parquet  per-sample actuation table: SAMPLES
+    ESTIMATES/contacts.parquet             one row per (log, finger): CONTACTS
+    ESTIMATES/traces/<partition>/*.parquet  per-sample traces: TRACES
+
+``<partition>`` is :func:`softcontact.io.stagefolder.partition_name` of the log id; every
+table holds the id itself as its ``log_id`` string column.
 """
 
 from __future__ import annotations
@@ -20,7 +23,6 @@ __all__ = [
     "LABELS_COLUMNS",
     "LOGS",
     "SAMPLES",
-    "SEGMENTS",
     "STATUSES",
     "TRACES",
 ]
@@ -36,9 +38,10 @@ CANONICAL = pa.schema(
     ]
 )
 
-#: The ingested per-sample table (partition column log_id is in the folder name).
+#: The ingested per-sample table, one file per log.
 SAMPLES = pa.schema(
     [
+        ("log_id", pa.string()),
         ("finger", pa.string()),
         ("t_s", pa.float64()),
         ("current_a", pa.float64()),
@@ -67,8 +70,6 @@ LOGS = pa.schema(
         ("message", pa.string()),
     ]
 )
-
-SEGMENTS = ("rest", "preshaping", "contact")
 
 #: Estimate statuses: ``ok`` and machine-readable reasons.
 STATUSES = ("ok", "ambiguous", "no_motion", "too_short", "kc_out_of_range", "bad_input")
@@ -106,9 +107,10 @@ CONTACTS = pa.schema(
     ]
 )
 
-#: ESTIMATES/traces/log_id=<id>/: what the estimate used, per sample.
+#: ESTIMATES/traces/<partition>/: what the estimate used, per sample.
 TRACES = pa.schema(
     [
+        ("log_id", pa.string()),
         ("finger", pa.string()),
         ("t_s", pa.float64()),
         ("ta_nmm", pa.float64()),

@@ -13,7 +13,7 @@ writes, into the output folder,
   redrawn from this model.
 
 Everything is computed and rendered in memory first; then each file is written atomically
-(:func:`softcontact.io.atomic.atomic_file`), so a failed run leaves no half-written file and
+(:func:`softcontact.io.stagefolder.atomic_file`), so a failed run leaves no half-written file and
 files of an earlier run are replaced, never mixed with partial ones. Other files in the output
 folder are left alone. Grids are built from integer step counts, so 12.5..24 in 0.25 steps is
 exactly 47 torques with exact decimal values; a range that is not a whole number of steps
@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from softcontact.config import PipelineConfig, TablesConfig
 from softcontact.errors import EXIT_OK, OutputError
-from softcontact.io.atomic import atomic_file, clean_stale
+from softcontact.io.stagefolder import atomic_file
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -289,7 +289,6 @@ def run_tables(cfg: PipelineConfig, out: Path) -> CommandResult:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"{out}: cannot create output folder ({exc.strerror})") from None
-    clean_stale(out)
     for name, data in payload.items():
         with atomic_file(out / name) as tmp:
             tmp.write_bytes(data)

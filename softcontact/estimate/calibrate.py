@@ -19,7 +19,7 @@ from typing import Any
 from softcontact.config import PipelineConfig, pipeline_from_dict
 from softcontact.errors import UsageError
 from softcontact.estimate.identify import FreeFingerSpec, Identification, identify, prepare_log
-from softcontact.io.atomic import atomic_file
+from softcontact.io.stagefolder import atomic_file
 from softcontact.results import CommandResult
 
 __all__ = [

@@ -1,19 +1,26 @@
 """`softcontact estimate`: contacts.parquet and per-sample traces from an ingested folder.
 
-Reads ``INGESTED/logs.parquet`` and ``INGESTED/samples/`` (see :mod:`softcontact.schema`),
-runs :func:`~softcontact.estimate.detect.estimate_finger` on every (log, finger) and writes
-``OUT/contacts.parquet``, ``OUT/traces/log_id=<id>/part-0.parquet`` and ``OUT/manifest.json``
-into a staging folder that replaces ``OUT`` at the end. Logs that ingest could not read get a
+Reads ``INGESTED/manifest.json``, ``INGESTED/logs.parquet`` and ``INGESTED/samples/`` (see
+:mod:`softcontact.schema`), runs :func:`~softcontact.estimate.detect.estimate_finger` on every
+(log, finger) and writes ``OUT/contacts.parquet``, ``OUT/traces/<partition>/part-0.parquet``
+and ``OUT/manifest.json`` into a staging folder that replaces ``OUT`` at the end, under the
+folder's lock (:mod:`softcontact.io.stagefolder`). Logs that ingest could not read get a
 row with status ``bad_input``. A rerun on unchanged inputs and pipeline does nothing unless
 ``force``.
+
+The estimate owns its input: when the ingest-stage settings recorded in the ingest manifest
+differ from this pipeline's (:mod:`softcontact.ingest.settings`), T_a and θ_a are derived
+again from the stored raw current and position with this pipeline (said on stderr and in the
+manifest's ``rederived``); when they differ in what the log readers used, that is impossible
+and the estimate stops with a :class:`~softcontact.errors.ConfigError` (exit 2).
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,27 +30,44 @@ import pyarrow.parquet as pq
 
 from softcontact import __version__
 from softcontact.config import PipelineConfig
-from softcontact.errors import InputError
+from softcontact.errors import ConfigError, InputError
 from softcontact.estimate.detect import EstimatorContext, FingerEstimate, estimate_finger
-from softcontact.io.atomic import MANIFEST, check_output_dir, clean_stale, staged_dir
+from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
 from softcontact.io.partitions import read_partition, write_partition
+from softcontact.io.stagefolder import (
+    MANIFEST,
+    check_ours,
+    clean_stale,
+    folder_lock,
+    read_manifest,
+    staged,
+    write_manifest,
+)
 from softcontact.progress import NULL, Progress
-from softcontact.results import CommandResult
+from softcontact.results import CommandResult, warn_stderr
 from softcontact.schema import CONTACTS, SAMPLES, TRACES
 
-__all__ = ["estimate_table", "run_estimate"]
+__all__ = [
+    "STAGE",
+    "bad_input_row",
+    "estimate_table",
+    "ingest_manifest",
+    "run_estimate",
+    "typed_row",
+]
 
-KIND = "softcontact estimate"
-
-
-def _context(cfg: PipelineConfig) -> EstimatorContext:
-    return EstimatorContext.from_pipeline(cfg)
+STAGE = "estimate"
+_DERIVED = ("ta_nmm", "theta_a_rad", "theta_a_velocity_rad_s", "direction")
 
 
 def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEstimate:
     """Estimate one finger from its SAMPLES table (pyarrow Table or pandas DataFrame)."""
     tbl = samples if isinstance(samples, pa.Table) else pa.Table.from_pandas(samples)
-    cols = {name: tbl.column(name).to_numpy() for name in SAMPLES.names if name != "finger"}
+    cols = {
+        name: tbl.column(name).to_numpy()
+        for name in SAMPLES.names
+        if name not in ("log_id", "finger")
+    }
     return estimate_finger(
         cols["t_s"],
         cols["current_a"],
@@ -55,12 +79,41 @@ def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEsti
     )
 
 
+def _rederived(sub: pa.Table, cfg: PipelineConfig) -> pa.Table:
+    """One finger's samples with T_a, θ_a, θ̇_a and the direction derived again from the
+    stored raw current and position with ``cfg`` (what ingest with ``cfg`` writes)."""
+    from softcontact.signal.actuation import actuation_arrays
+
+    derived = actuation_arrays(
+        sub.column("t_s").to_numpy(),
+        sub.column("current_a").to_numpy(),
+        sub.column("motor_position_rad").to_numpy(),
+        cfg,
+    )
+    for name in _DERIVED:
+        field = SAMPLES.field(name)
+        i = sub.schema.get_field_index(name)
+        sub = sub.set_column(i, field, pa.array(derived[name], field.type))
+    return sub
+
+
 def _digest(ingested: Path, cfg: PipelineConfig) -> str:
     h = hashlib.sha256()
     h.update((ingested / "logs.parquet").read_bytes())
     h.update(cfg.digest.encode())
     h.update(__version__.encode())
     return h.hexdigest()
+
+
+def ingest_manifest(ingested: Path) -> dict[str, Any]:
+    """The manifest of an ingested folder; InputError when it is not one of ours."""
+    m = read_manifest(ingested)
+    if m is None or m["stage"] != "ingest":
+        raise InputError(
+            f"{ingested}: not a folder written by `softcontact ingest` (no {MANIFEST} of "
+            "ours); run ingest first"
+        )
+    return m
 
 
 def _read_logs(ingested: Path) -> pa.Table:
@@ -73,6 +126,38 @@ def _read_logs(ingested: Path) -> pa.Table:
         raise InputError(f"{path}: cannot read ({exc})") from None
 
 
+def _rederivation(
+    ingested: Path, manifest: dict[str, Any], cfg: PipelineConfig, warn: Callable[[str], None]
+) -> dict[str, Any] | None:
+    """None when the ingest ran with this pipeline's ingest settings; else what differs
+    (T_a and θ_a are then re-derived). ConfigError when re-deriving cannot make up for it."""
+    recorded = manifest.get("ingest_settings") or {}
+    own = ingest_settings(cfg)
+    diff = compare_settings(recorded, own)
+    if not diff.differing:
+        return None
+    theirs = manifest.get("pipeline") or "an unknown pipeline"
+    if diff.not_rederivable:
+        raise ConfigError(
+            f"{ingested} was ingested with {theirs}, which differs from {cfg.source} in "
+            f"{', '.join(diff.not_rederivable)}: the log readers used these, so the stored "
+            f"samples cannot be re-derived; ingest again with {cfg.source}"
+        )
+    warn(
+        f"{ingested} was ingested with {theirs}, whose ingest settings differ from "
+        f"{cfg.source} ({diff.describe(recorded, own)}): T_a and θ_a are re-derived from "
+        f"the stored current and position with {cfg.source}"
+    )
+    return {"from_pipeline": theirs, "keys": list(diff.differing)}
+
+
+def _up_to_date(out: Path, digest: str) -> bool:
+    m = read_manifest(out)
+    return (
+        m is not None and m.get("input_digest") == digest and (out / "contacts.parquet").is_file()
+    )
+
+
 def run_estimate(
     ingested: Path,
     cfg: PipelineConfig,
@@ -80,84 +165,109 @@ def run_estimate(
     *,
     force: bool = False,
     progress: Progress = NULL,
+    warn: Callable[[str], None] | None = None,
+    wait: bool = False,
 ) -> CommandResult:
-    """Estimate every (log, finger) of an ingested folder into ``out``."""
+    """Estimate every (log, finger) of an ingested folder into ``out`` (module docstring).
+
+    Raises
+    ------
+    InputError
+        ``ingested`` is not an ingest output of ours, or its logs.parquet is unreadable.
+    ConfigError
+        It was ingested with log-reader settings this pipeline does not share.
+    OutputError
+        ``out`` is not ours, another process is writing it, or it cannot be written.
+    """
+    warn = warn or warn_stderr
     ingested = Path(ingested)
     out = Path(out)
+    manifest = ingest_manifest(ingested)
     logs = _read_logs(ingested).to_pylist()
+    rederived = _rederivation(ingested, manifest, cfg, warn)
     digest = _digest(ingested, cfg)
-    check_output_dir(out, KIND)
-    clean_stale(out.parent) if out.parent.exists() else None
-    manifest = out / MANIFEST
-    if not force and manifest.is_file():
-        try:
-            old = json.loads(manifest.read_text(encoding="utf-8"))
-        except ValueError:
-            old = {}
-        if old.get("input_digest") == digest and (out / "contacts.parquet").is_file():
+    with folder_lock(out, wait=wait, notify=warn):
+        check_ours(out, STAGE)
+        clean_stale(out.parent)
+        if not force and _up_to_date(out, digest):
             rows = pq.read_table(out / "contacts.parquet").to_pylist()
             return _result(rows, out, skipped=True, elapsed=0.0)
-
-    ctx = _context(cfg)
-    rows: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-    compute = 0.0
-    with staged_dir(out) as stage:
-        by_log: dict[str, list[dict[str, Any]]] = {}
-        for rec in logs:
-            by_log.setdefault(rec["log_id"], []).append(rec)
-        for log_id in progress.track(sorted(by_log), total=len(by_log), description="estimate"):
-            recs = by_log[log_id]
-            readable = [r for r in recs if r["status"] in ("ok", "partial")]
-            traces: list[pa.Table] = []
-            table = None
-            if readable:
-                try:
-                    table = read_partition(ingested / "samples", log_id)
-                except InputError as exc:
-                    for r in readable:
-                        r["status"], r["message"] = "failed", str(exc)
-                    readable = []
-            for rec in recs:
-                if rec not in readable or table is None:
-                    rows.append(_bad_row(rec, cfg.finger.name))
-                    continue
-                finger = rec["finger"]
-                sub = table.filter(pa.compute.equal(table.column("finger"), finger))
-                sub = sub.sort_by("t_s")
-                c0 = time.perf_counter()
-                est = estimate_table(sub, ctx)
-                compute += time.perf_counter() - c0
-                row = {"log_id": log_id, "finger": finger, **est.row()}
-                if rec["status"] == "partial":
-                    note = f"log was partly readable: {rec.get('message') or ''}".strip()
-                    row["message"] = "; ".join(m for m in (row["message"], note) if m)
-                rows.append(row)
-                traces.append(_trace_table(sub, finger, est))
-            if traces:
-                write_partition(stage / "traces", log_id, pa.concat_tables(traces))
-        contacts = pa.Table.from_pylist([_typed(r) for r in rows], schema=CONTACTS)
-        pq.write_table(contacts, stage / "contacts.parquet", compression="zstd")
-        (stage / MANIFEST).write_text(
-            json.dumps(
-                {
-                    "written_by": KIND,
-                    "version": __version__,
-                    "input": str(ingested),
-                    "input_digest": digest,
-                    "pipeline": cfg.source,
-                    "pipeline_digest": cfg.digest,
-                    "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                },
-                indent=2,
-            ),
-            encoding="utf-8",
-        )
+        t0 = time.perf_counter()
+        with staged(out) as stage:
+            ctx = EstimatorContext.from_pipeline(cfg)
+            rows, compute = _estimate_all(
+                ingested, logs, cfg, ctx, stage, progress, rederive=rederived is not None
+            )
+            contacts = pa.Table.from_pylist([typed_row(r) for r in rows], schema=CONTACTS)
+            pq.write_table(contacts, stage / "contacts.parquet", compression="zstd")
+            own = ingest_settings(cfg)
+            write_manifest(
+                stage,
+                stage=STAGE,
+                cfg=cfg,
+                inputs=[str(ingested)],
+                input_digest=digest,
+                ingest_settings=own,
+                ingest_settings_digest=settings_digest(own),
+                rederived=rederived,
+            )
     elapsed = time.perf_counter() - t0
     return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute)
 
 
-def _bad_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
+def _estimate_all(
+    ingested: Path,
+    logs: list[dict[str, Any]],
+    cfg: PipelineConfig,
+    ctx: EstimatorContext,
+    stage: Path,
+    progress: Progress,
+    *,
+    rederive: bool,
+) -> tuple[list[dict[str, Any]], float]:
+    """Every (log, finger) of LOGS rows ``logs``: contacts rows (traces written into
+    ``stage/traces``) and the seconds spent in the estimator."""
+    rows: list[dict[str, Any]] = []
+    compute = 0.0
+    by_log: dict[str, list[dict[str, Any]]] = {}
+    for rec in logs:
+        by_log.setdefault(rec["log_id"], []).append(rec)
+    for log_id in progress.track(sorted(by_log), total=len(by_log), description="estimate"):
+        recs = by_log[log_id]
+        readable = [r for r in recs if r["status"] in ("ok", "partial")]
+        traces: list[pa.Table] = []
+        table = None
+        if readable:
+            try:
+                table = read_partition(ingested / "samples", log_id)
+            except InputError as exc:
+                for r in readable:
+                    r["status"], r["message"] = "failed", str(exc)
+                readable = []
+        for rec in recs:
+            if rec not in readable or table is None:
+                rows.append(bad_input_row(rec, cfg.finger.name))
+                continue
+            finger = rec["finger"]
+            sub = table.filter(pa.compute.equal(table.column("finger"), finger))
+            sub = sub.sort_by("t_s")
+            if rederive:
+                sub = _rederived(sub, cfg)
+            c0 = time.perf_counter()
+            est = estimate_table(sub, ctx)
+            compute += time.perf_counter() - c0
+            row = {"log_id": log_id, "finger": finger, **est.row()}
+            if rec["status"] == "partial":
+                note = f"log was partly readable: {rec.get('message') or ''}".strip()
+                row["message"] = "; ".join(m for m in (row["message"], note) if m)
+            rows.append(row)
+            traces.append(_trace_table(sub, log_id, finger, est))
+        if traces:
+            write_partition(stage / "traces", log_id, pa.concat_tables(traces))
+    return rows, compute
+
+
+def bad_input_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
     """The row of a log ingest could not read (a wholly unreadable log names no finger:
     it is reported under the pipeline's default finger)."""
     row = {k: None for k in CONTACTS.names}
@@ -172,7 +282,8 @@ def _bad_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
     return row
 
 
-def _typed(row: dict[str, Any]) -> dict[str, Any]:
+def typed_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A contacts row with every CONTACTS column, non-finite numbers as nulls."""
     out = {k: row.get(k) for k in CONTACTS.names}
     for k, v in out.items():
         if isinstance(v, float) and not np.isfinite(v):
@@ -180,11 +291,12 @@ def _typed(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _trace_table(sub: pa.Table, finger: str, est: FingerEstimate) -> pa.Table:
+def _trace_table(sub: pa.Table, log_id: str, finger: str, est: FingerEstimate) -> pa.Table:
     n = sub.num_rows
     tr = est.traces
     return pa.table(
         {
+            "log_id": pa.array([log_id] * n, pa.string()),
             "finger": pa.array([finger] * n, pa.string()),
             "t_s": sub.column("t_s"),
             "ta_nmm": sub.column("ta_nmm"),
@@ -232,6 +344,6 @@ def _result(
         "phalanx": dict(phal),
         "elapsed_s": elapsed,
         "compute_s": compute,
-        "contacts": [_typed(r) for r in rows],
+        "contacts": [typed_row(r) for r in rows],
     }
     return CommandResult(code, summary, "\n".join(lines))

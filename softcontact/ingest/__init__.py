@@ -75,11 +75,14 @@ def _failed(path: Path, log_id: str, fmt: str | None, message: str) -> LogRead:
     return LogRead(path, log_id, fmt, (FingerRead(None, "failed", message, None),))
 
 
-def _samples_table(finger: str, t, cur, pos, derived: dict[str, np.ndarray]) -> pa.Table:
+def _samples_table(
+    log_id: str, finger: str, t, cur, pos, derived: dict[str, np.ndarray]
+) -> pa.Table:
     from softcontact.ingest.backends import repeat_string
 
     return pa.Table.from_arrays(
         [
+            repeat_string(log_id, len(t)),
             repeat_string(finger, len(t)),
             pa.array(t),
             pa.array(cur),
@@ -157,7 +160,9 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
             continue
         problems = file_problems + list(clean.problems)
         t = clean.t_s
-        samples = _samples_table(name, t, clean.current_a, clean.motor_position_rad, derived)
+        samples = _samples_table(
+            log_id, name, t, clean.current_a, clean.motor_position_rad, derived
+        )
         del derived
         dt = np.diff(t)
         results.append(

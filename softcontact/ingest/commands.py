@@ -7,16 +7,17 @@ name without its extension; a second file with the same ``log_id`` fails, naming
 
 Outputs (schemas in :mod:`softcontact.schema`):
 
-* ``OUT/samples/log_id=<id>/part-0.parquet`` — SAMPLES, every finger of the log (hive
-  partitioning; characters other than letters, digits and ``-_.+@,`` in the id are
-  %-encoded, as pyarrow's hive partitioning decodes them);
+* ``OUT/samples/<partition>/part-0.parquet`` — SAMPLES, every finger of the log, with the
+  log id as a string column (the folder is :func:`softcontact.io.stagefolder.partition_name`
+  of the id);
 * ``OUT/logs.parquet`` — LOGS, one row per log and finger (a log that failed as a whole has
-  one row with a null finger).
+  one row with a null finger);
+* ``OUT/manifest.json`` — the stage folder's manifest, with the ingest-stage settings
+  (:mod:`softcontact.ingest.settings`) that ``estimate`` checks its pipeline against.
 
-The whole OUT folder is built in a staging folder beside it and renamed into place at the
-end (:func:`softcontact.io.atomic.staged_dir`): an interrupted run leaves OUT as it was (and a
-hidden ``.staging-*`` folder the next run removes). OUT must be new, empty, or an earlier
-ingest output. Inputs are only read.
+The whole OUT folder is built in a staging folder beside it and swapped in at the end, under
+the folder's lock (:mod:`softcontact.io.stagefolder`): an interrupted run leaves OUT as it
+was. OUT must be new, empty, or an earlier ingest output. Inputs are only read.
 
 Reruns: a log whose bytes (sha256) and pipeline (``cfg.digest``) are unchanged since the
 output in OUT is not read again (its partition is hard-linked into the new output) unless
@@ -32,7 +33,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import sys
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -41,10 +41,17 @@ from typing import TYPE_CHECKING, Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from softcontact.errors import OutputError, UsageError
-from softcontact.io.atomic import staged_dir
-from softcontact.io.partitions import partition_name
-from softcontact.results import CommandResult, exit_code_for
+from softcontact.errors import UsageError
+from softcontact.ingest.settings import ingest_settings, settings_digest
+from softcontact.io.stagefolder import (
+    check_ours,
+    clean_stale,
+    folder_lock,
+    partition_name,
+    staged,
+    write_manifest,
+)
+from softcontact.results import CommandResult, exit_code_for, warn_stderr
 from softcontact.schema import LOGS
 
 if TYPE_CHECKING:
@@ -52,7 +59,9 @@ if TYPE_CHECKING:
     from softcontact.ingest import LogRead
     from softcontact.progress import Progress
 
-__all__ = ["discover_logs", "run_ingest", "sha256_file"]
+__all__ = ["STAGE", "discover_logs", "run_ingest", "sha256_file"]
+
+STAGE = "ingest"
 
 _SUFFIXES = (".csv", ".mcap")
 
@@ -111,21 +120,12 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _check_out(out: Path, inputs: list[Path]) -> None:
+def _check_inputs(out: Path, inputs: list[Path]) -> None:
     out_r = out.resolve()
     for p in inputs:
         pr = Path(p).resolve()
         if pr == out_r or out_r in pr.parents:
             raise UsageError(f"{out}: the output folder would replace input {p}")
-    if out.exists():
-        if not out.is_dir():
-            raise OutputError(f"{out}: exists and is not a folder")
-        entries = [e for e in out.iterdir() if not e.name.startswith(".")]
-        if entries and not (out / "logs.parquet").exists():
-            raise OutputError(
-                f"{out}: exists, is not empty and is not an ingest output (no logs.parquet); "
-                "choose another --out"
-            )
 
 
 def _previous(out: Path, warn: Callable[[str], None]) -> dict[str, list[dict[str, Any]]]:
@@ -141,17 +141,6 @@ def _previous(out: Path, warn: Callable[[str], None]) -> dict[str, list[dict[str
     for r in rows:
         prev.setdefault(str(r.get("log_id")), []).append(r)
     return prev
-
-
-def _clean_stale(out: Path) -> None:
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        return
-    for p in parent.glob(f".staging-{out.name}.*"):
-        shutil.rmtree(p, ignore_errors=True)
-    if out.is_dir():
-        for p in out.glob(".staging-*"):
-            shutil.rmtree(p, ignore_errors=True)
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:
@@ -191,11 +180,6 @@ def _log_status(rows: list[dict[str, Any]]) -> str:
     return "partial"
 
 
-def _stderr(line: str) -> None:
-    sys.stderr.write(f"softcontact: {line}\n")
-    sys.stderr.flush()
-
-
 def run_ingest(
     paths: list[Path],
     cfg: PipelineConfig,
@@ -204,6 +188,7 @@ def run_ingest(
     force: bool,
     progress: Progress,
     warn: Callable[[str], None] | None = None,
+    wait: bool = False,
 ) -> CommandResult:
     """Ingest motor logs into ``out`` (see the module docstring).
 
@@ -221,6 +206,8 @@ def run_ingest(
         Receives one step per log.
     warn : callable, optional
         Where the one-line message of each bad log goes (default: stderr).
+    wait : bool
+        Wait for another softcontact writing ``out`` instead of failing.
 
     Returns
     -------
@@ -233,62 +220,32 @@ def run_ingest(
     UsageError
         No paths, a missing path, no log found, or OUT overlapping an input.
     OutputError
-        OUT exists but is not an ingest output, or cannot be written.
+        OUT exists but is not an ingest output, another process is writing it, or it
+        cannot be written.
     """
-    warn = warn or _stderr
+    warn = warn or warn_stderr
     if not paths:
         raise UsageError("no log files or folders given")
     out = Path(out)
     logs = discover_logs(list(paths))
-    _check_out(out, list(paths))
-    _clean_stale(out)
-    previous = {} if force else _previous(out, warn)
+    _check_inputs(out, list(paths))
     digest = cfg.digest or hashlib.sha256(repr(cfg).encode()).hexdigest()
-    rows: list[dict[str, Any]] = []
-    entries: list[dict[str, Any]] = []
-    first_path: dict[str, Path] = {}
-    with staged_dir(out) as stage:
-        samples_dir = stage / "samples"
-        samples_dir.mkdir()
-        for path in progress.track(logs, total=len(logs), description="ingest"):
-            log_id = path.stem
-            source = str(path)
-            skipped = False
-            if log_id in first_path:
-                msg = f"{path}: duplicate log_id {log_id!r} (already used by {first_path[log_id]})"
-                log_rows = [_bare_row(log_id, source, "", digest, msg)]
-            else:
-                first_path[log_id] = path
-                log_rows, skipped = _ingest_one(
-                    path, log_id, cfg, digest, previous.get(log_id), out, samples_dir
-                )
-            fmt = log_rows[0]["format"]
-            status = _log_status(log_rows)
-            for r in log_rows:
-                if r["status"] != "ok" and r["message"]:
-                    warn(r["message"])
-            rows.extend(log_rows)
-            entries.append(
-                {
-                    "log_id": log_id,
-                    "path": source,
-                    "format": fmt,
-                    "status": status,
-                    "skipped": skipped,
-                    "samples": sum(int(r["n_samples"] or 0) for r in log_rows),
-                    "fingers": [
-                        {
-                            "finger": r["finger"],
-                            "status": r["status"],
-                            "samples": int(r["n_samples"] or 0),
-                            "rate_hz": r["rate_hz"],
-                            "message": r["message"],
-                        }
-                        for r in log_rows
-                    ],
-                }
+    settings = ingest_settings(cfg)
+    with folder_lock(out, wait=wait, notify=warn):
+        check_ours(out, STAGE)
+        clean_stale(out.parent)
+        previous = {} if force else _previous(out, warn)
+        with staged(out) as stage:
+            rows, entries = _ingest_all(logs, cfg, digest, previous, out, stage, progress, warn)
+            pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), stage / "logs.parquet")
+            write_manifest(
+                stage,
+                stage=STAGE,
+                cfg=cfg,
+                inputs=[str(p) for p in paths],
+                ingest_settings=settings,
+                ingest_settings_digest=settings_digest(settings),
             )
-        pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), stage / "logs.parquet")
     counts = {s: sum(e["status"] == s for e in entries) for s in ("ok", "partial", "failed")}
     counts["skipped"] = sum(e["skipped"] for e in entries)
     n_ok = counts["ok"] + counts["partial"]
@@ -303,6 +260,63 @@ def run_ingest(
         "logs": entries,
     }
     return CommandResult(code, summary, _text(entries, counts, out))
+
+
+def _ingest_all(
+    logs: list[Path],
+    cfg: PipelineConfig,
+    digest: str,
+    previous: dict[str, list[dict[str, Any]]],
+    out: Path,
+    stage: Path,
+    progress: Progress,
+    warn: Callable[[str], None],
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Every log into ``stage/samples``: its LOGS rows and its summary entry."""
+    rows: list[dict[str, Any]] = []
+    entries: list[dict[str, Any]] = []
+    first_path: dict[str, Path] = {}
+    samples_dir = stage / "samples"
+    samples_dir.mkdir()
+    for path in progress.track(logs, total=len(logs), description="ingest"):
+        log_id = path.stem
+        source = str(path)
+        skipped = False
+        if log_id in first_path:
+            msg = f"{path}: duplicate log_id {log_id!r} (already used by {first_path[log_id]})"
+            log_rows = [_bare_row(log_id, source, "", digest, msg)]
+        else:
+            first_path[log_id] = path
+            log_rows, skipped = _ingest_one(
+                path, log_id, cfg, digest, previous.get(log_id), out, samples_dir
+            )
+        for r in log_rows:
+            if r["status"] != "ok" and r["message"]:
+                warn(r["message"])
+        rows.extend(log_rows)
+        entries.append(_entry(log_id, source, log_rows, skipped))
+    return rows, entries
+
+
+def _entry(log_id: str, source: str, log_rows: list[dict[str, Any]], skipped: bool) -> dict:
+    return {
+        "log_id": log_id,
+        "path": source,
+        "format": log_rows[0]["format"],
+        "status": _log_status(log_rows),
+        "skipped": skipped,
+        "samples": sum(int(r["n_samples"] or 0) for r in log_rows),
+        "fingers": [
+            {
+                "finger": r["finger"],
+                "status": r["status"],
+                "samples": int(r["n_samples"] or 0),
+                "rate_hz": r["rate_hz"],
+                "message": r["message"],
+            }
+            for r in log_rows
+        ],
+    }
 
 
 def _ingest_one(
@@ -350,12 +364,12 @@ def _ingest_one(
         dest = samples_dir / part
         dest.parent.mkdir(parents=True)
         whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
-        # Dictionary encoding only pays for the finger ids and the direction; column
+        # Dictionary encoding only pays for the ids and the direction; column
         # statistics only for time (nothing filters on the others). Both halve write time.
         pq.write_table(
             whole,
             dest,
-            use_dictionary=["finger", "direction"],
+            use_dictionary=["log_id", "finger", "direction"],
             write_statistics=["t_s"],
         )
         del whole

@@ -5,8 +5,11 @@ labels (and the simulator's ``truth.csv`` beside them, when present), computes t
 evaluation (:mod:`softcontact.report.metrics`: Fig. 17's success rates, Figs. 13b/15b's K_c
 against the model, contact-time errors, false alarms, confusion, outcomes), draws the
 pictures (:mod:`softcontact.report.plots`) and writes one static page
-(:mod:`softcontact.report.html`). The output folder is staged and swapped in whole
-(:func:`softcontact.io.atomic.staged_dir`): a failed run leaves the previous report as it was.
+(:mod:`softcontact.report.html`). The output folder is staged and swapped in whole, under
+its lock (:mod:`softcontact.io.stagefolder`): a failed run leaves the previous report as it
+was. The estimates must be an estimate output of ours (its manifest); when they were made
+with other ingest-stage settings than this pipeline's, the report says so (stderr, a note on
+the page and ``ingest_settings_differ`` in its manifest).
 
 Output folder::
 
@@ -15,15 +18,18 @@ Output folder::
     OUT/confusion.parquet    labelled × estimated phalanx counts (with labels only)
     OUT/per_log.parquet      one row per (log_id, finger): estimate beside label, verdict
     OUT/summary.json         the machine summary (what ``--json`` prints)
+    OUT/manifest.json        the stage folder's manifest
     OUT/success_rates.png, kc_scatter.png, confusion.png (with labels), kc_distribution.png
     OUT/traces/<log_id>__<finger>.png   at most ``max_traces`` of them
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -34,8 +40,17 @@ import pyarrow.parquet as pq
 
 import softcontact
 from softcontact.config import PipelineConfig
-from softcontact.errors import EXIT_OK, InputError, OutputError, UsageError
-from softcontact.io.atomic import staged_dir
+from softcontact.errors import EXIT_OK, InputError, UsageError
+from softcontact.ingest.settings import compare_settings, ingest_settings
+from softcontact.io.stagefolder import (
+    MANIFEST,
+    check_ours,
+    clean_stale,
+    folder_lock,
+    read_manifest,
+    staged,
+    write_manifest,
+)
 from softcontact.model import FingerModel
 from softcontact.progress import NULL, Progress
 from softcontact.report import html as html_mod
@@ -55,12 +70,12 @@ from softcontact.report.metrics import (
     per_log_table,
     summary_table,
 )
-from softcontact.results import CommandResult
+from softcontact.results import CommandResult, warn_stderr
 
-__all__ = ["LABEL_DIP_BOUNDARY", "run_report"]
+__all__ = ["STAGE", "run_report"]
 
-#: docs/formats.md: a label's DIP position is A below this fraction on the last link, B at or above.
-LABEL_DIP_BOUNDARY = 0.6
+STAGE = "report"
+_MAX_TRACE_NAME = 120
 
 _BASIS = {
     "contact_detection": "all labelled closings",
@@ -82,6 +97,8 @@ def run_report(
     labels: Path | None = None,
     max_traces: int = 12,
     progress: Progress = NULL,
+    warn: Callable[[str], None] | None = None,
+    wait: bool = False,
 ) -> CommandResult:
     """Write the report of an estimates folder into ``out`` (replaced whole, atomically).
 
@@ -95,6 +112,8 @@ def run_report(
         present (contact-time errors).
     max_traces : at most this many trace plots (0: none).
     progress : progress display (the trace plots are tracked).
+    warn : where notes go (default: stderr).
+    wait : wait for another softcontact writing ``out`` instead of failing.
 
     Returns
     -------
@@ -104,18 +123,58 @@ def run_report(
     Raises
     ------
     InputError
-        contacts.parquet missing or malformed; labels with missing columns or bad values;
+        ``estimates`` not an estimate output of ours; contacts.parquet missing or
+        malformed; labels with missing columns or bad values;
         labels that match no estimate at all.
     UsageError
         ``out`` would overwrite the estimates or the labels.
     OutputError
-        ``out`` is a file or a non-empty folder that is not a report; a write fails.
+        ``out`` is a file or a non-empty folder that is not a report; another process is
+        writing it; a write fails.
     """
     estimates = Path(estimates)
     out = Path(out)
     labels = Path(labels) if labels is not None else None
     _check_out(out, estimates, labels)
+    differ = _settings_differ(estimates, cfg, warn or warn_stderr)
+    with folder_lock(out, wait=wait, notify=warn or warn_stderr):
+        check_ours(out, STAGE)
+        clean_stale(out.parent)
+        return _report(estimates, cfg, out, labels, max_traces, progress, differ)
 
+
+def _settings_differ(
+    estimates: Path, cfg: PipelineConfig, warn: Callable[[str], None]
+) -> list[str]:
+    """The ingest-stage keys in which the estimates' pipeline differs from ``cfg`` (said on
+    stderr); InputError when ``estimates`` is not an estimate output of ours."""
+    m = read_manifest(estimates)
+    if m is None or m["stage"] != "estimate":
+        raise InputError(
+            f"{estimates}: not a folder written by `softcontact estimate` (no {MANIFEST} of "
+            "ours); run estimate first"
+        )
+    recorded = m.get("ingest_settings") or {}
+    own = ingest_settings(cfg)
+    diff = compare_settings(recorded, own)
+    if diff.differing:
+        warn(
+            f"{estimates} was estimated with {m.get('pipeline')}, whose ingest settings "
+            f"differ from {cfg.source} ({diff.describe(recorded, own)}); the report's model "
+            f"figures use {cfg.source}"
+        )
+    return list(diff.differing)
+
+
+def _report(
+    estimates: Path,
+    cfg: PipelineConfig,
+    out: Path,
+    labels: Path | None,
+    max_traces: int,
+    progress: Progress,
+    differ: list[str],
+) -> CommandResult:
     contacts = read_contacts(estimates)
     model = FingerModel.from_config(cfg.finger)
     lab_df = truth = None
@@ -125,7 +184,7 @@ def run_report(
             labels,
             link_phalanx=model.phalanx,
             default_finger=cfg.finger.name,
-            dip_boundary=LABEL_DIP_BOUNDARY,
+            dip_boundary=cfg.estimate.dip_ab_boundary,
         )
         keys = set(zip(contacts["log_id"], contacts["finger"], strict=True))
         matched = [k in keys for k in zip(lab_df["log_id"], lab_df["finger"], strict=True)]
@@ -145,6 +204,11 @@ def run_report(
     summary = summary_table(per_log)
     confusion = confusion_table(per_log) if lab_df is not None else None
     notes = _notes(per_log, summary, lab_df is not None, truth is not None)
+    if differ:
+        notes.append(
+            "The estimates were made with other ingest settings than this report's pipeline "
+            f"({', '.join(differ)})."
+        )
     generated = datetime.now(UTC).replace(microsecond=0).isoformat()
     provenance = [
         ("pipeline", cfg.name),
@@ -157,11 +221,11 @@ def run_report(
         ("softcontact", softcontact.__version__),
     ]
 
-    trace_dirs = find_traces(estimates)
+    trace_dirs = find_traces(estimates, contacts["log_id"])
     chosen = _choose_traces(per_log, trace_dirs, max_traces)
     files: list[tuple[str, str]] = []
     trace_pics: list[html_mod.Picture] = []
-    with staged_dir(out) as stage:
+    with staged(out) as stage:
         _write_parquet(summary, SUMMARY, stage / "summary.parquet")
         files.append(("summary.parquet", "tidy summary rows (schema in the page's table)"))
         _write_parquet(per_log, PER_LOG, stage / "per_log.parquet")
@@ -269,6 +333,13 @@ def run_report(
             labelled=lab_df is not None,
         )
         (stage / "index.html").write_text(page, encoding="utf-8")
+        write_manifest(
+            stage,
+            stage=STAGE,
+            cfg=cfg,
+            inputs=[str(estimates), *([str(labels)] if labels else [])],
+            ingest_settings_differ=differ,
+        )
 
     return CommandResult(EXIT_OK, result_summary, _text(result_summary))
 
@@ -285,16 +356,6 @@ def _check_out(out: Path, estimates: Path, labels: Path | None) -> None:
         raise UsageError(f"--out {out}: would replace the estimates folder {estimates}")
     if labels is not None and o in labels.resolve().parents:
         raise UsageError(f"--out {out}: would replace the labels file {labels}")
-    if o.exists():
-        if not o.is_dir():
-            raise OutputError(f"{out}: exists and is not a folder")
-        entries = [p for p in o.iterdir()]
-        ours = (o / "index.html").is_file() and (o / "summary.parquet").is_file()
-        if entries and not ours:
-            raise OutputError(
-                f"{out}: exists, is not empty and is not a softcontact report; "
-                "choose another --out or remove it"
-            )
 
 
 def _write_parquet(df: pd.DataFrame, schema: pa.Schema, path: Path) -> None:
@@ -304,6 +365,9 @@ def _write_parquet(df: pd.DataFrame, schema: pa.Schema, path: Path) -> None:
 
 def _trace_name(log_id: str, finger: str, used: set[str]) -> str:
     base = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{log_id}__{finger}").strip("._") or "trace"
+    if len(base) > _MAX_TRACE_NAME:  # a file name has at most 255 bytes
+        digest = hashlib.sha256(f"{log_id}\0{finger}".encode()).hexdigest()[:12]
+        base = f"{base[: _MAX_TRACE_NAME - 13]}-{digest}"
     name, k = f"{base}.png", 2
     while name in used:
         name, k = f"{base}-{k}.png", k + 1

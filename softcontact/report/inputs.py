@@ -15,6 +15,7 @@ Nothing here writes a file.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -22,21 +23,19 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from softcontact.config import PHALANGES
 from softcontact.errors import InputError
-from softcontact.io.partitions import log_id_of
+from softcontact.io.partitions import partition_dir
 from softcontact.schema import CONTACTS, LABELS_COLUMNS, TRACES
 
 __all__ = [
     "CONTACTS_REQUIRED",
-    "PHALANGES",
     "find_traces",
     "read_contacts",
     "read_labels",
     "read_trace",
     "read_truth",
 ]
-
-PHALANGES = ("MCP", "PIP", "DIP")
 
 #: docs/formats.md's columns of contacts.parquet: a report cannot be made without them.
 CONTACTS_REQUIRED = tuple(CONTACTS.names[: CONTACTS.get_field_index("status") + 1])
@@ -129,7 +128,7 @@ def read_labels(
     *,
     link_phalanx: tuple[str, ...],
     default_finger: str,
-    dip_boundary: float = 0.6,
+    dip_boundary: float,
 ) -> pd.DataFrame:
     """Read and validate ``labels.csv`` (docs/formats.md: Labels).
 
@@ -356,18 +355,14 @@ def read_truth(path: Path) -> pd.DataFrame | None:
 # --------------------------------------------------------------------------------------
 
 
-def find_traces(estimates: Path) -> dict[str, Path]:
-    """Map log_id → its trace partition folder ``ESTIMATES/traces/log_id=<id>``.
-
-    Hive partition names may be URI-encoded (pyarrow's default); they are decoded here.
-    """
+def find_traces(estimates: Path, log_ids: Iterable[str]) -> dict[str, Path]:
+    """Map each of ``log_ids`` that has a trace partition to its folder
+    ``ESTIMATES/traces/<partition>`` (named by the one partition encoder)."""
     root = Path(estimates) / "traces"
-    if not root.is_dir():
-        return {}
     found = {}
-    for d in sorted(root.iterdir()):
-        log_id = log_id_of(d.name)
-        if d.is_dir() and log_id is not None:
+    for log_id in log_ids:
+        d = partition_dir(root, log_id)
+        if d.is_dir():
             found[log_id] = d
     return found
 

@@ -373,8 +373,9 @@ def actuation_table(df: pd.DataFrame, cfg: PipelineConfig) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        Columns ``finger, t_s, current_a, motor_position_rad, ta_nmm, theta_a_rad,
-        theta_a_velocity_rad_s, direction``; current and position as given (unfiltered).
+        The SAMPLES columns but ``log_id``: ``finger, t_s, current_a, motor_position_rad,
+        ta_nmm, theta_a_rad, theta_a_velocity_rad_s, direction``; current and position as
+        given (unfiltered).
 
     Raises
     ------

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from softcontact.config import PipelineConfig
 from softcontact.errors import ModelError, OutputError, UsageError
-from softcontact.io.atomic import clean_stale, staged_dir
+from softcontact.io.stagefolder import clean_stale, staged
 from softcontact.model.finger import FingerModel
 from softcontact.model.preshaping import actuator_angle
 from softcontact.model.stiffness import kc_first_contact, kc_first_contact_sticking
@@ -794,7 +794,7 @@ def write_simulation(
     if out.exists():
         if not out.is_dir():
             raise OutputError(f"{out}: exists and is not a folder")
-        clean_stale(out)
+        clean_stale(out.parent)
         foreign = sorted(p.name for p in out.iterdir() if p.name not in _OWNED)
         if foreign:
             raise OutputError(
@@ -807,7 +807,7 @@ def write_simulation(
     labels, truth = [], []
     counts = {"csv": 0, "mcap": 0, "json": 0}
     n_contact = 0
-    with staged_dir(out) as stage:
+    with staged(out) as stage:
         (stage / "logs").mkdir()
         for plan in progress.track(plans, total=len(plans), description="simulate"):
             logs = simulate_hand(

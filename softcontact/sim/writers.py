@@ -12,7 +12,7 @@
   encoding ``json``): one object per finger per sample.
 - ``labels.csv`` (docs/formats.md) and ``truth.csv`` (everything else the simulator knows).
 
-Every file is written through :func:`softcontact.io.atomic.atomic_file`. Nothing embeds the
+Every file is written through :func:`softcontact.io.stagefolder.atomic_file`. Nothing embeds the
 wall-clock time, so the same inputs give the same bytes.
 """
 
@@ -31,7 +31,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from numpy.typing import ArrayLike
 
-from softcontact.io.atomic import atomic_file
+from softcontact.io.stagefolder import atomic_file
 from softcontact.schema import LABELS_COLUMNS
 
 __all__ = [

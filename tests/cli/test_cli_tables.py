@@ -192,17 +192,17 @@ def test_rerun_replaces_outputs_without_leftovers(tmp_path: Path) -> None:
     runner = CliRunner()
     assert runner.invoke(app, ["tables", "--out", str(out)]).exit_code == 0
     first = {p.name: p.read_bytes() for p in out.iterdir()}
-    # an interrupted earlier run's leftovers, an outdated output and a file of the user's
-    (out / ".tmp-kc_table.parquet.abc123").write_bytes(b"half")
-    (out / ".staging-out.xyz").mkdir()
-    (out / ".staging-out.xyz" / "junk").write_text("x")
+    # an outdated output and files of the user's, hidden ones with "temporary" names too
+    users = {"notes.txt", ".tmp-notes.txt", ".staging-x"}
+    (out / ".tmp-notes.txt").write_text("mine")
+    (out / ".staging-x").mkdir()
     (out / "kc_table.parquet").write_bytes(b"stale")
     (out / "notes.txt").write_text("mine")
     result = runner.invoke(app, ["tables", "--out", str(out)])
     assert result.exit_code == 0, result.output
     names = {p.name for p in out.iterdir()}
-    assert not [n for n in names if n.startswith((".tmp-", ".staging-"))]
-    assert names == EXPECTED_FILES | {"notes.txt"}
+    assert not [n for n in names if n.startswith(".softcontact-")]
+    assert names == EXPECTED_FILES | users
     assert (out / "notes.txt").read_text() == "mine"
     assert (out / "kc_table.parquet").read_bytes() == first["kc_table.parquet"]
     assert pq.read_table(out / "kc_table.parquet").num_rows == 6251

@@ -13,7 +13,9 @@ from typer.testing import CliRunner
 
 from softcontact.cli import app
 from softcontact.estimate.commands import run_estimate
+from softcontact.ingest.settings import ingest_settings, settings_digest
 from softcontact.io.partitions import write_partition
+from softcontact.io.stagefolder import partition_name, write_manifest
 from softcontact.schema import CONTACTS, LOGS, SAMPLES, TRACES
 from tests.estimate.conftest import CFG, make_closing
 
@@ -31,6 +33,7 @@ def _ingested(root, cases=CASES, bad=("broken",)):
         n = c.t.size
         table = pa.table(
             {
+                "log_id": [log_id] * n,
                 "finger": ["index"] * n,
                 "t_s": c.t + 1.7e9,  # an epoch clock
                 "current_a": c.current,
@@ -77,6 +80,15 @@ def _ingested(root, cases=CASES, bad=("broken",)):
             )
         )
     pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), root / "logs.parquet")
+    settings = ingest_settings(CFG)
+    write_manifest(
+        root,
+        stage="ingest",
+        cfg=CFG,
+        inputs=[],
+        ingest_settings=settings,
+        ingest_settings_digest=settings_digest(settings),
+    )
     return root
 
 
@@ -97,16 +109,16 @@ def test_contacts_and_traces(tmp_path):
     assert "CRC" in df.loc["broken", "message"]
     # t_contact in the log's own (epoch) clock
     assert df.loc["dip_b", "t_contact_s"] > 1.7e9
-    traces = pq.read_table(out / "traces" / "log_id=dip_b" / "part-0.parquet")
+    traces = pq.read_table(out / "traces" / partition_name("dip_b") / "part-0.parquet")
     assert traces.schema.equals(TRACES)
     assert set(traces.column("segment").to_pylist()) == {"rest", "preshaping", "contact"}
-    # readable as a hive dataset too
-    import pyarrow.dataset as ds
-
-    whole = ds.dataset(out / "traces", partitioning="hive").to_table()
-    assert set(whole.column("log_id").to_pylist()) == {"dip_b", "pip", "free"}
-    assert json.loads((out / "manifest.json").read_text())["written_by"] == "softcontact estimate"
-    assert not list(tmp_path.glob(".staging-*")) and not list(tmp_path.glob(".tmp-*"))
+    # readable as one dataset too, the ids from the files' own column
+    whole = pd.read_parquet(out / "traces")
+    assert set(whole["log_id"]) == {"dip_b", "pip", "free"}
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert (manifest["written_by"], manifest["stage"]) == ("softcontact", "estimate")
+    assert manifest["rederived"] is None
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".softcontact-")]
 
 
 def test_rerun_is_idempotent_and_force_recomputes(tmp_path):
@@ -146,7 +158,7 @@ def test_cli_json_and_missing_input(tmp_path):
     assert "no such file" in r.output
     r = CliRunner().invoke(app, ["estimate", str(tmp_path), "--out", str(tmp_path / "e3")])
     assert r.exit_code == 1
-    assert "no logs.parquet" in r.output
+    assert "not a folder written by `softcontact ingest`" in r.output
     assert "Traceback" not in r.output
 
 

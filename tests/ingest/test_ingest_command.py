@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
@@ -14,6 +16,7 @@ from ingest_helpers import cfg, closing, write_csv, write_joint_state_mcap
 from softcontact.errors import OutputError, UsageError
 from softcontact.ingest import load_log
 from softcontact.ingest.commands import run_ingest
+from softcontact.io.stagefolder import STAGING_MARKER, STAGING_PREFIX, partition_name
 from softcontact.progress import NULL
 from softcontact.schema import LOGS, SAMPLES
 
@@ -48,16 +51,15 @@ def test_writes_dataset_and_logs_table(tmp_path):
     assert sorted(logs.column("log_id").to_pylist()) == ["a", "b"]
     assert set(logs.column("format").to_pylist()) == {"csv", "mcap-ros2"}
     assert logs.column("n_samples").to_pylist() == [800, 900]
-    part = pq.read_table(out / "samples" / "log_id=a" / "part-0.parquet")
+    part = pq.read_table(out / "samples" / partition_name("a") / "part-0.parquet")
     assert part.schema.equals(SAMPLES)
-    data = ds.dataset(
-        out / "samples",
-        partitioning=ds.partitioning(pa.schema([("log_id", pa.string())]), flavor="hive"),
-    ).to_table()
+    assert set(part.column("log_id").to_pylist()) == {"a"}
+    data = ds.dataset(out / "samples").to_table()
     assert data.num_rows == 1700
+    assert sorted(set(data.column("log_id").to_pylist())) == ["a", "b"]
     assert res.summary["counts"] == {"ok": 2, "partial": 0, "failed": 0, "skipped": 0}
     assert "2 logs: 2 ok" in res.text
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".staging")]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".softcontact-")]
 
 
 def test_bad_logs_exit_3_and_are_reported(tmp_path):
@@ -71,7 +73,7 @@ def test_bad_logs_exit_3_and_are_reported(tmp_path):
     assert rows["empty"]["status"] == "failed"
     assert rows["empty"]["finger"] is None
     assert rows["empty"]["message"] == f"{d / 'empty.csv'}: empty file"
-    assert not (out / "samples" / "log_id=empty").exists()
+    assert not (out / "samples" / partition_name("empty")).exists()
 
 
 def test_none_readable_exit_1(tmp_path):
@@ -87,7 +89,7 @@ def test_rerun_skips_unchanged_force_rereads_and_dropped_logs_go(tmp_path):
     _run([d], out)
     res, _ = _run([d], out)
     assert res.summary["counts"]["skipped"] == 2
-    assert pq.read_table(out / "samples" / "log_id=b" / "part-0.parquet").num_rows == 900
+    assert pq.read_table(out / "samples" / partition_name("b") / "part-0.parquet").num_rows == 900
     res, _ = _run([d], out, force=True)
     assert res.summary["counts"]["skipped"] == 0
     t, cur, phi = closing(700)
@@ -99,7 +101,7 @@ def test_rerun_skips_unchanged_force_rereads_and_dropped_logs_go(tmp_path):
     assert by_id["a"]["samples"] == 700
     res, _ = _run([d / "a.csv"], out)  # b no longer given: dropped from the output
     assert pq.read_table(out / "logs.parquet").column("log_id").to_pylist() == ["a"]
-    assert not (out / "samples" / "log_id=b").exists()
+    assert not (out / "samples" / partition_name("b")).exists()
 
 
 def test_duplicate_log_id_fails_the_second(tmp_path):
@@ -123,7 +125,7 @@ def test_usage_and_output_errors(tmp_path):
     other = tmp_path / "other"
     other.mkdir()
     (other / "precious.txt").write_text("keep me")
-    with pytest.raises(OutputError, match="not an ingest output"):
+    with pytest.raises(OutputError, match="not written by softcontact"):
         _run([d], other)
     assert (other / "precious.txt").read_text() == "keep me"
 
@@ -144,17 +146,29 @@ def test_interrupted_run_leaves_previous_output_untouched(tmp_path, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         _run([d], out, force=True)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".staging")]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".softcontact-")]
     assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == inputs
 
 
-def test_stale_staging_is_cleaned(tmp_path):
+def test_stale_staging_is_cleaned_and_nothing_else(tmp_path):
     d = _logs(tmp_path)
-    stale = tmp_path / ".staging-out.abc123"
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    dead = int(gone.stdout)
+    stale = tmp_path / f"{STAGING_PREFIX}{dead}-abcd1234"
     stale.mkdir()
+    (stale / STAGING_MARKER).write_text(json.dumps({"pid": dead}))
     (stale / "half.parquet").write_bytes(b"PAR")
+    users = [tmp_path / ".staging-out.abc123", tmp_path / ".tmp-notes.txt"]
+    users[0].mkdir()
+    users[1].write_text("mine")
     _run([d], tmp_path / "out")
     assert not stale.exists()
+    assert all(p.exists() for p in users)
 
 
 def test_load_log_returns_samples_per_finger(tmp_path):

@@ -130,7 +130,7 @@ def test_actuation_table_of_a_closing():
         {"log_id": "x", "finger": "index", "t_s": t, "current_a": cur, "motor_position_rad": phi}
     )
     out = actuation_table(df, c)
-    assert list(out.columns) == SAMPLES.names
+    assert list(out.columns) == [n for n in SAMPLES.names if n != "log_id"]
     assert out["direction"].dtype == np.int8
     rest, move = out[t < 50.4], out[(t > 51.0) & (t < 52.5)]
     assert (rest["direction"] == 0).all()

@@ -17,6 +17,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from softcontact.config import load_pipeline
+from softcontact.ingest.settings import ingest_settings, settings_digest
+from softcontact.io.stagefolder import partition_name, write_manifest
 from softcontact.model import FingerModel, actuator_angle, kc_first_contact
 from softcontact.schema import CONTACTS, TRACES
 
@@ -94,10 +96,11 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
         detected = c.contact if c.detected is None else c.detected
         tt, ta, th, ka, resid, seg, t_c = _trace(c)
         if c.trace:
-            d = est / "traces" / f"log_id={c.log_id}"
+            d = est / "traces" / partition_name(c.log_id)
             d.mkdir()
             tbl = pa.table(
                 {
+                    "log_id": [c.log_id] * tt.size,
                     "finger": [c.finger] * tt.size,
                     "t_s": tt,
                     "ta_nmm": ta,
@@ -153,6 +156,7 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
         for k, v in vals.items():
             rows[k].append(v)
     pq.write_table(pa.table(rows, schema=CONTACTS), est / "contacts.parquet")
+    write_estimate_manifest(est)
 
     labels = root / "labels.csv"
     lines = ["log_id,finger,contact,link,phalanx,position_fraction,dip_position"]
@@ -176,3 +180,16 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
     if truth:
         (root / "truth.csv").write_text("\n".join(truth_lines) + "\n")
     return est, labels
+
+
+def write_estimate_manifest(est: Path, cfg=CFG) -> None:
+    """The manifest ``estimate`` writes, so that ``report`` takes ``est`` as an estimate."""
+    settings = ingest_settings(cfg)
+    write_manifest(
+        est,
+        stage="estimate",
+        cfg=cfg,
+        inputs=[],
+        ingest_settings=settings,
+        ingest_settings_digest=settings_digest(settings),
+    )

@@ -7,7 +7,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from report_fakes import CFG, MODEL
+from report_fakes import CFG, MODEL, write_estimate_manifest
 
 from softcontact.errors import InputError
 from softcontact.report.commands import run_report
@@ -23,7 +23,12 @@ def _labels(tmp_path: Path, *rows: str, header: str = HEADER) -> Path:
 
 
 def _read(p: Path):
-    return read_labels(p, link_phalanx=MODEL.phalanx, default_finger="index")
+    return read_labels(
+        p,
+        link_phalanx=MODEL.phalanx,
+        default_finger="index",
+        dip_boundary=CFG.estimate.dip_ab_boundary,
+    )
 
 
 def test_good_labels_normalised(tmp_path):
@@ -112,6 +117,9 @@ def test_labels_matching_no_estimate(folder, tmp_path):
 
 
 def test_missing_contacts(tmp_path):
+    with pytest.raises(InputError, match=r"not a folder written by `softcontact estimate`"):
+        run_report(tmp_path, CFG, tmp_path / "r", labels=None, max_traces=0)
+    write_estimate_manifest(tmp_path)
     with pytest.raises(InputError, match=r"contacts\.parquet: not found"):
         run_report(tmp_path, CFG, tmp_path / "r", labels=None, max_traces=0)
 

@@ -13,7 +13,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 from conftest import CASES
-from report_fakes import CFG, build
+from report_fakes import CFG, build, write_estimate_manifest
 from typer.testing import CliRunner
 
 from softcontact.cli import app
@@ -154,7 +154,7 @@ def test_out_guards(folder, tmp_path):
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("keep me")
-    with pytest.raises(OutputError, match="not a softcontact report"):
+    with pytest.raises(OutputError, match="not written by softcontact"):
         run_report(est, CFG, foreign, labels=None, max_traces=0)
     assert (foreign / "thesis.tex").read_text() == "keep me"
     lab_dir = tmp_path / "lab"
@@ -208,6 +208,7 @@ def test_empty_estimates(tmp_path):
     from softcontact.schema import CONTACTS
 
     pq.write_table(CONTACTS.empty_table(), tmp_path / "contacts.parquet")
+    write_estimate_manifest(tmp_path)
     res = run_report(tmp_path, CFG, tmp_path / "r", labels=None, max_traces=3)
     assert res.summary["coverage"]["estimates"] == 0
     assert "no estimates" in res.text
