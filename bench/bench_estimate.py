@@ -198,7 +198,7 @@ def _speed(cfg: PipelineConfig) -> tuple[float, int]:
         cfg, link=7, fraction=0.4, ta_contact_nmm=18.0, radius_mm=8.0, drive="ramp", seed=7
     )
     a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)
-    ctx = EstimatorContext.build(FingerModel.from_config(cfg.finger), cfg.actuator, cfg.estimate)
+    ctx = EstimatorContext.from_pipeline(cfg)
     args = (log.t_s, log.current_a, log.position_rad, a["ta_nmm"], a["theta_a_rad"], a["direction"])
     times = []
     for _ in range(60):

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from softcontact.config import PHALANGES
 from softcontact.errors import ModelError
 from softcontact.model import (
     FingerModel,
@@ -65,7 +66,6 @@ __all__ = [
     "model_sticking_grid",
 ]
 
-PHALANGES = ("MCP", "PIP", "DIP")
 #: Contact hypotheses, in the order grids are stacked.
 MODES = ("sliding", "sticking")
 #: Contact positions considered, as fractions of the link length.

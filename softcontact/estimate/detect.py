@@ -62,6 +62,7 @@ from softcontact.model import (
     tangent_stiffness,
     torque_from_actuator_angle,
 )
+from softcontact.signal.actuation import torque_gain_nmm_per_a
 from softcontact.signal.dynamics import first_order_lag
 
 __all__ = ["EstimatorContext", "FingerEstimate", "estimate_finger"]
@@ -121,11 +122,12 @@ class EstimatorContext:
         it separates slow motion from standstill here), ``lag_s`` the finger's lag time
         constant (``finger.lag_time_constant_s``)."""
         r1 = float(model.moment_arm_mm[0])
-        gain = (
-            actuator.gear_ratio
-            * actuator.efficiency
-            * actuator.torque_constant_mnm_per_a
-            * (r1 / actuator.spool_radius_mm)
+        gain = torque_gain_nmm_per_a(
+            gear_ratio=actuator.gear_ratio,
+            efficiency=actuator.efficiency,
+            torque_constant_mnm_per_a=actuator.torque_constant_mnm_per_a,
+            r1_mm=r1,
+            spool_radius_mm=actuator.spool_radius_mm,
         )
         tb = float(np.max(breakaway_torques(model)))
         return cls(

@@ -40,7 +40,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from softcontact.errors import InputError, UsageError
-from softcontact.signal.actuation import lowpass, motion_direction
+from softcontact.signal.actuation import lowpass, motion_direction, torque_gain_nmm_per_a
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -188,7 +188,13 @@ class FreeFingerSpec:
             stiffness_nmm_per_rad=k[el],
             preload_rad=np.array([joints[n].preload_rad for n in el]),
             flexure_compliance=float(np.sum(x[flex] ** 2 / k[flex])),
-            gain_per_efficiency=a.gear_ratio * a.torque_constant_mnm_per_a * r1 / a.spool_radius_mm,
+            gain_per_efficiency=torque_gain_nmm_per_a(
+                gear_ratio=a.gear_ratio,
+                efficiency=1.0,
+                torque_constant_mnm_per_a=a.torque_constant_mnm_per_a,
+                r1_mm=r1,
+                spool_radius_mm=a.spool_radius_mm,
+            ),
             efficiency=a.efficiency,
             friction_a=a.friction_current_a,
             friction_opening_a=a.opening_friction_current_a,

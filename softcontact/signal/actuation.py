@@ -16,7 +16,9 @@ calibrate, the estimator and a notebook all use the same arithmetic:
   |θ̇_a| ≤ ``rest_velocity_rad_s`` with hysteresis (motion starts above the threshold and ends
   below ``release_fraction`` × threshold), so noise at rest does not flicker the sign.
 * :func:`actuation_torque_nmm` — T_a = N·η·k_M·(i − i_f·sgn(φ̇))·(r_1/r_s) in N·mm
-  (k_M in mN·m/A = N·mm/A; sgn(φ̇) is the motion direction, 0 at rest).
+  (k_M in mN·m/A = N·mm/A; sgn(φ̇) is the motion direction, 0 at rest); the gain
+  N·η·k_M·(r_1/r_s) is :func:`torque_gain_nmm_per_a`, the one place it is written (the
+  estimator, calibrate and the simulator's sensor use it too).
 * :func:`rest_motor_position` and :func:`actuator_angle_rad` —
   θ_a = ((φ − φ_rest)/N)·(r_s/r_1), φ_rest the mean filtered motor angle over the initial rest:
   the first ``rest_window_s`` seconds, cut short where motion starts (a log that starts in
@@ -51,6 +53,7 @@ __all__ = [
     "lowpass",
     "motion_direction",
     "rest_motor_position",
+    "torque_gain_nmm_per_a",
     "velocity",
 ]
 
@@ -180,6 +183,19 @@ def motion_direction(
     return out
 
 
+def torque_gain_nmm_per_a(
+    *,
+    gear_ratio: float,
+    efficiency: float,
+    torque_constant_mnm_per_a: float,
+    r1_mm: float,
+    spool_radius_mm: float,
+) -> float:
+    """The current-to-torque gain dT_a/di = N·η·k_M·(r_1/r_s), N·mm per A of motor current
+    (docs/model.md §2)."""
+    return gear_ratio * efficiency * torque_constant_mnm_per_a * (r1_mm / spool_radius_mm)
+
+
 def actuation_torque_nmm(
     current_a: np.ndarray,
     direction: np.ndarray,
@@ -214,7 +230,13 @@ def actuation_torque_nmm(
     -------
     numpy.ndarray of float64, shape (n,)
     """
-    gain = gear_ratio * efficiency * torque_constant_mnm_per_a * (r1_mm / spool_radius_mm)
+    gain = torque_gain_nmm_per_a(
+        gear_ratio=gear_ratio,
+        efficiency=efficiency,
+        torque_constant_mnm_per_a=torque_constant_mnm_per_a,
+        r1_mm=r1_mm,
+        spool_radius_mm=spool_radius_mm,
+    )
     i = np.asarray(current_a, dtype=np.float64)
     d = np.asarray(direction, dtype=np.float64)
     i_open = friction_current_opening_a

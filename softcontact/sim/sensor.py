@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softcontact.signal.actuation import torque_gain_nmm_per_a
+
 if TYPE_CHECKING:  # pragma: no cover
     from softcontact.config import PipelineConfig
 
@@ -102,12 +104,12 @@ class SensorModel:
     @property
     def torque_per_amp_nmm(self) -> float:
         """dT_a/di = N·η·k_M·r_1/r_s, N·mm per A."""
-        return (
-            self.gear_ratio
-            * self.efficiency
-            * self.torque_constant_nmm_per_a
-            * self.pulley_radius_mm
-            / self.spool_radius_mm
+        return torque_gain_nmm_per_a(
+            gear_ratio=self.gear_ratio,
+            efficiency=self.efficiency,
+            torque_constant_mnm_per_a=self.torque_constant_nmm_per_a,
+            r1_mm=self.pulley_radius_mm,
+            spool_radius_mm=self.spool_radius_mm,
         )
 
     @property

@@ -123,9 +123,8 @@ def make_closing(
 @pytest.fixture(scope="session")
 def ctx():
     from softcontact.estimate import EstimatorContext
-    from softcontact.model import FingerModel
 
-    return EstimatorContext.build(FingerModel.from_config(CFG.finger), CFG.actuator, CFG.estimate)
+    return EstimatorContext.from_pipeline(CFG)
 
 
 @pytest.fixture(scope="session")
@@ -135,10 +134,9 @@ def frictionless_ctx():
     import dataclasses
 
     from softcontact.estimate import EstimatorContext
-    from softcontact.model import FingerModel
 
     settings = dataclasses.replace(CFG.estimate, friction_coefficients=(0.0,))
-    return EstimatorContext.build(FingerModel.from_config(CFG.finger), CFG.actuator, settings)
+    return EstimatorContext.from_pipeline(CFG.replace(estimate=settings))
 
 
 def run(ctx, c: Closing):

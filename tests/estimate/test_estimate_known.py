@@ -111,8 +111,8 @@ def test_without_self_calibration_the_gain_error_shows(ctx):
 
     from softcontact.estimate import EstimatorContext
 
-    raw = EstimatorContext.build(
-        ctx.model, CFG.actuator, dataclasses.replace(CFG.estimate, self_calibrate=False)
+    raw = EstimatorContext.from_pipeline(
+        CFG.replace(estimate=dataclasses.replace(CFG.estimate, self_calibrate=False))
     )
     ratios = [
         run(raw, c).kc_measured_nmm_per_rad / c.kc

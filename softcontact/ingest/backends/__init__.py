@@ -189,11 +189,10 @@ def backend_for(path: Path) -> Backend:
     for backend in all_backends():
         if backend.sniff(path, head):
             return backend
-    if head.startswith(MCAP_MAGIC):
-        from softcontact.ingest.backends._mcap import describe_channels
+    # The CSV backend takes every file without the MCAP magic: this is an MCAP file.
+    from softcontact.ingest.backends._mcap import describe_channels
 
-        raise ReaderError(f"{path}: no usable channel ({describe_channels(path)})")
-    raise ReaderError(f"{path}: not a CSV or MCAP motor log")  # pragma: no cover
+    raise ReaderError(f"{path}: no usable channel ({describe_channels(path)})")
 
 
 def all_backends() -> tuple[Backend, ...]:

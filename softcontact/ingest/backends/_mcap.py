@@ -362,7 +362,6 @@ def stream_batches(
         )
         records = reader.records
         loose = bytearray()
-        loose_count = 0
         saw_footer = False
         saw_loose = False
         n_chunk = 0
@@ -409,7 +408,6 @@ def stream_batches(
                 if len(loose):
                     _walk(bytes(loose), state, emit, problems, "unchunked messages", False)
                     loose.clear()
-                    loose_count = 0
                 size = rec.uncompressed_size
                 if size > _MAX_CHUNK_BYTES:
                     problems.add(f"declares {size} bytes; chunk skipped", where)
@@ -456,11 +454,9 @@ def stream_batches(
                     rec.publish_time,
                 )
                 loose += rec.data
-                loose_count += 1
                 if len(loose) >= _LOOSE_BATCH_BYTES:
                     _walk(bytes(loose), state, emit, problems, "unchunked messages", False)
                     loose.clear()
-                    loose_count = 0
             elif isinstance(rec, Footer):
                 saw_footer = True
         if len(loose):
