@@ -11,7 +11,6 @@ import numpy as np
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
-from ingest_helpers import cfg, closing, write_csv, write_joint_state_mcap
 
 from softcontact.errors import OutputError, UsageError
 from softcontact.ingest import load_log
@@ -19,6 +18,7 @@ from softcontact.ingest.commands import run_ingest
 from softcontact.io.stagefolder import STAGING_MARKER, STAGING_PREFIX, partition_name
 from softcontact.progress import NULL
 from softcontact.schema import LOGS, SAMPLES
+from tests.ingest.ingest_helpers import cfg, closing, write_csv, write_joint_state_mcap
 
 
 def _logs(tmp_path):

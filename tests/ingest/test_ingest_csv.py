@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from ingest_helpers import cfg, closing, write_csv
 
 from softcontact.errors import ReaderError
 from softcontact.ingest import read_log
 from softcontact.ingest.backends.csv_ import read_csv_log
 from softcontact.schema import CANONICAL
+from tests.ingest.ingest_helpers import cfg, closing, write_csv
 
 
 def _with_csv(base, **changes):

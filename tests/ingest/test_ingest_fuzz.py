@@ -7,12 +7,12 @@ from pathlib import Path
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from ingest_helpers import cfg
 
 from softcontact.errors import ReaderError
 from softcontact.ingest import read_log
 from softcontact.ingest.backends.csv_ import read_csv_log
 from softcontact.schema import CANONICAL
+from tests.ingest.ingest_helpers import cfg
 
 CFG = cfg()
 _DIR = Path(tempfile.mkdtemp(prefix="softcontact-fuzz-"))

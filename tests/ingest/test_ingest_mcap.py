@@ -8,7 +8,14 @@ import zlib
 
 import numpy as np
 import pytest
-from ingest_helpers import (
+
+from softcontact.errors import ReaderError
+from softcontact.ingest import read_log
+from softcontact.ingest.backends import backend_for
+from softcontact.ingest.backends.mcap_json import read_mcap_json_log
+from softcontact.ingest.backends.mcap_ros2 import read_mcap_ros2_log
+from softcontact.schema import CANONICAL
+from tests.ingest.ingest_helpers import (
     cfg,
     chunk_offsets,
     closing,
@@ -17,13 +24,6 @@ from ingest_helpers import (
     write_joint_state_mcap,
     write_json_mcap,
 )
-
-from softcontact.errors import ReaderError
-from softcontact.ingest import read_log
-from softcontact.ingest.backends import backend_for
-from softcontact.ingest.backends.mcap_json import read_mcap_json_log
-from softcontact.ingest.backends.mcap_ros2 import read_mcap_ros2_log
-from softcontact.schema import CANONICAL
 
 T0 = 1_700_000_000.0
 

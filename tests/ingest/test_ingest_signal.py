@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from ingest_helpers import cfg
 
 from softcontact.errors import InputError
 from softcontact.schema import SAMPLES
@@ -18,6 +17,7 @@ from softcontact.signal.actuation import (
     rest_motor_position,
     velocity,
 )
+from tests.ingest.ingest_helpers import cfg
 
 NOMINAL = dict(
     gear_ratio=64.0,

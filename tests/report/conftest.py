@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from report_fakes import CFG, Case, build
-
 from softcontact.report.commands import run_report
+from tests.report.report_fakes import CFG, Case, build
 
 # Torques and places chosen on docs/model.md's golden table, so that the model K_c at each label
 # is a published number (the K_c column of the comment).

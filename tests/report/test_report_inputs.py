@@ -7,11 +7,11 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from report_fakes import CFG, MODEL, write_estimate_manifest
 
 from softcontact.errors import InputError
 from softcontact.report.commands import run_report
 from softcontact.report.inputs import read_contacts, read_labels, read_truth
+from tests.report.report_fakes import CFG, MODEL, write_estimate_manifest
 
 HEADER = "log_id,finger,contact,link,phalanx,position_fraction,dip_position"
 

@@ -14,9 +14,9 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import GOLDEN_KC
 
 from softcontact.report.metrics import CONFUSION, PER_LOG, SUMMARY
+from tests.report.conftest import GOLDEN_KC
 
 
 def _get(summary: pd.DataFrame, section: str, group: str, metric: str) -> pd.Series:

@@ -12,13 +12,13 @@ from urllib.parse import unquote, urlparse
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from conftest import CASES
-from report_fakes import CFG, build, write_estimate_manifest
 from typer.testing import CliRunner
 
 from softcontact.cli import app
 from softcontact.errors import InputError, OutputError, UsageError
 from softcontact.report.commands import run_report
+from tests.report.conftest import CASES
+from tests.report.report_fakes import CFG, build, write_estimate_manifest
 
 
 def _not_blank(path: Path) -> None:
