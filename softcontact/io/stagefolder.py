@@ -193,9 +193,8 @@ def pid_alive(pid: int) -> bool:
 
 
 def _lock_path(out: Path) -> Path:
-    out = Path(out)
-    parent = Path(os.path.realpath(out.parent if str(out.parent) else "."))
-    return parent / f"{LOCK_PREFIX}{out.name}"
+    out = Path(os.path.abspath(out))
+    return Path(os.path.realpath(out.parent)) / f"{LOCK_PREFIX}{out.name}"
 
 
 def _pid_in(fd: int) -> int | None:
@@ -376,7 +375,7 @@ def staged(out: Path) -> Iterator[Path]:
     """Yield a new marked staging folder beside ``out``; on success it replaces ``out``
     whole. On any exception (an interrupt included) the staging folder is removed and
     ``out`` is left as it was. Call it under :func:`folder_lock` after :func:`check_ours`."""
-    final = Path(out)
+    final = Path(os.path.abspath(out))
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
         staging = _new_staging(final.parent, final.name)

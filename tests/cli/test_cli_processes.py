@@ -116,3 +116,17 @@ def test_signals_publish_nothing_half_done(logs, tmp_path, sig, code):
     assert "Traceback" not in err
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json"]
     assert not _staging(tmp_path)
+
+
+def test_an_interrupted_run_says_which_stages_it_published(logs, tmp_path):
+    out = tmp_path / "out"
+    proc = _start("run", logs, "--out", out, "--max-traces", "24")
+    _wait_for(out / "ingested" / "manifest.json", proc, timeout=60)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert f"interrupted: published {out / 'ingested'}" in err
+    assert "nothing else of this run was" in err
+    published = [p.name for p in out.iterdir() if (p / "manifest.json").is_file()]
+    assert "ingested" in published and "report" not in published
+    assert not _staging(out) and not _staging(tmp_path)
