@@ -242,13 +242,17 @@ def folder_lock(
     """
     notify = notify or warn_stderr
     path = _lock_path(out)
-    told = False
+    told, tries = False, 0
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         while True:
             fd, holder = _open_locked(path)
             if fd is not None:
                 break
+            tries += 1
+            if holder is None and tries < 5:  # the holder has not written its pid yet
+                time.sleep(0.02)
+                continue
             msg = f"another softcontact (pid {holder or '?'}) is writing {out}"
             if not wait:
                 raise OutputError(msg)
