@@ -9,7 +9,7 @@ Layers, each usable alone:
 3. :mod:`softcontact.signal.actuation` — filtering, friction compensation, rest zero → the
    :data:`softcontact.schema.SAMPLES` columns;
 4. :mod:`softcontact.ingest.commands` — ``softcontact ingest``: many files, logs.parquet, the
-   hive-partitioned samples dataset, reruns.
+   per-log samples dataset, the manifest, reruns.
 
 :func:`read_log` runs 1–3 on one file and never raises for a bad file: it returns a
 :class:`LogRead` with a status per finger. :func:`load_log` is the short form for callers that

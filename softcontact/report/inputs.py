@@ -2,7 +2,7 @@
 
 - ``ESTIMATES/contacts.parquet`` (schema :data:`softcontact.schema.CONTACTS`; docs/formats.md's
   columns are required, the extra ones are used when present);
-- ``ESTIMATES/traces/log_id=<id>/*.parquet`` (schema :data:`softcontact.schema.TRACES`);
+- ``ESTIMATES/traces/<partition>/*.parquet`` (schema :data:`softcontact.schema.TRACES`);
 - ``labels.csv`` (docs/formats.md: Labels), validated against the pipeline's finger: every fault
   is one :class:`~softcontact.errors.InputError` naming the file, the line and the value;
 - ``truth.csv`` beside ``labels.csv`` (written by ``softcontact simulate``), optional: its

@@ -51,7 +51,7 @@ def test_run_end_to_end_on_two_sample_logs(tmp_path):
         assert contacts.loc[log_id, "phalanx"] == truth.loc[log_id, "phalanx"]
     # the inputs are untouched and nothing half-written is left behind
     assert {p.name: p.read_bytes() for p in logs.iterdir()} == before
-    assert not [p for p in out.rglob("*") if p.name.startswith((".tmp-", ".staging-"))]
+    assert not [p for p in out.rglob("*") if p.name.startswith(".softcontact-")]
     # a rerun is up to date and says so
     r2 = CliRunner().invoke(
         app, ["run", str(logs), "--labels", str(labels), "--out", str(out), "--json"]
