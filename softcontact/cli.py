@@ -22,7 +22,13 @@ from typing import Annotated, Any
 
 import typer
 
-from softcontact.errors import Interrupted, SoftcontactError, UsageError
+from softcontact.errors import (
+    Interrupted,
+    SoftcontactError,
+    UsageError,
+    check_interrupted,
+    raise_interrupted,
+)
 from softcontact.results import CommandResult
 
 app = typer.Typer(
@@ -71,7 +77,10 @@ def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
         try:
-            fn(*args, **kwargs)
+            try:
+                fn(*args, **kwargs)
+            finally:
+                check_interrupted()
         except SoftcontactError as exc:
             typer.echo(f"softcontact: error: {exc}", err=True)
             raise typer.Exit(exc.exit_code) from None
@@ -331,16 +340,16 @@ def calibrate(
     _emit(run_calibrate(logs, _load(pipeline), out, finger=finger), json_)
 
 
-def _raise_interrupted(signum: int, _frame: object) -> None:
-    raise Interrupted(signum)
-
-
 def main() -> None:
     """Console-script entry point. Usage errors exit 2 (typer's own handling); the package's
     errors are mapped by each command's guard; SIGINT exits 130 and SIGTERM 143, after the
     command has removed its staging."""
-    signal.signal(signal.SIGINT, _raise_interrupted)
-    signal.signal(signal.SIGTERM, _raise_interrupted)
+    import pyarrow
+
+    # pyarrow would otherwise put its own SIGINT handler in place during long reads.
+    pyarrow.enable_signal_handlers(False)
+    signal.signal(signal.SIGINT, raise_interrupted)
+    signal.signal(signal.SIGTERM, raise_interrupted)
     app(prog_name="softcontact")
 
 

@@ -37,6 +37,8 @@ __all__ = [
     "ReaderError",
     "SoftcontactError",
     "UsageError",
+    "check_interrupted",
+    "raise_interrupted",
 ]
 
 EXIT_OK = 0
@@ -96,3 +98,22 @@ class Interrupted(BaseException):
         self.signum = signum
         self.exit_code = 128 + signum
         super().__init__(f"signal {signum}")
+
+
+#: Signals received (by :func:`raise_interrupted`), kept because the exception a signal
+#: handler raises can be lost: CPython drops it when it interrupts the compiling of a module
+#: being imported.
+_RECEIVED: list[int] = []
+
+
+def raise_interrupted(signum: int, _frame: object = None) -> None:
+    """The CLI's SIGINT / SIGTERM handler: remember the signal and raise :class:`Interrupted`."""
+    _RECEIVED.append(signum)
+    raise Interrupted(signum)
+
+
+def check_interrupted() -> None:
+    """Raise :class:`Interrupted` again if a signal arrived whose exception was lost; called
+    before anything is published and when a command ends."""
+    if _RECEIVED:
+        raise Interrupted(_RECEIVED[-1])

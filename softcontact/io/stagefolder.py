@@ -37,7 +37,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from softcontact.errors import OutputError
+from softcontact.errors import OutputError, check_interrupted
 from softcontact.results import warn_stderr
 
 if TYPE_CHECKING:
@@ -388,6 +388,7 @@ def staged(out: Path) -> Iterator[Path]:
     try:
         yield staging
         with _signals_held():
+            check_interrupted()
             _publish(staging, final)
             _PUBLISHED.append(final)
     except BaseException:

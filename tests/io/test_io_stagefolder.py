@@ -155,3 +155,22 @@ def test_lock_refuses_a_second_writer_and_takes_over_a_dead_ones(tmp_path):
     with folder_lock(out, notify=notes.append):
         assert lock.read_text().strip() == str(os.getpid())
     assert notes == [f"{out}: taking over the lock left by pid {dead}, which is gone"]
+
+
+def test_a_signal_whose_exception_was_lost_still_stops_the_publish(tmp_path, monkeypatch):
+    # CPython drops a handler's exception that interrupts compiling an imported module; the
+    # signal is remembered, and nothing is published after it.
+    import softcontact.errors as errors
+
+    monkeypatch.setattr(errors, "_RECEIVED", [15])
+    out = tmp_path / "out"
+
+    def publish() -> None:
+        with staged(out) as st:
+            (st / "a.txt").write_text("1")
+
+    with pytest.raises(errors.Interrupted) as caught:
+        publish()
+    assert caught.value.exit_code == 143
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".softcontact-")]
