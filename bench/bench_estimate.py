@@ -52,7 +52,10 @@ def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
     per_log = metrics.per_log_table(
         inputs.read_contacts(est),
         inputs.read_labels(
-            corpus / "labels.csv", link_phalanx=model.phalanx, default_finger=cfg.finger.name
+            corpus / "labels.csv",
+            link_phalanx=model.phalanx,
+            default_finger=cfg.finger.name,
+            dip_boundary=cfg.estimate.dip_ab_boundary,
         ),
         inputs.read_truth(corpus / "truth.csv"),
         model,
@@ -195,7 +198,7 @@ def _speed(cfg: PipelineConfig) -> tuple[float, int]:
         cfg, link=7, fraction=0.4, ta_contact_nmm=18.0, radius_mm=8.0, drive="ramp", seed=7
     )
     a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)
-    ctx = EstimatorContext.build(FingerModel.from_config(cfg.finger), cfg.actuator, cfg.estimate)
+    ctx = EstimatorContext.from_pipeline(cfg)
     args = (log.t_s, log.current_a, log.position_rad, a["ta_nmm"], a["theta_a_rad"], a["direction"])
     times = []
     for _ in range(60):

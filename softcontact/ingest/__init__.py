@@ -9,7 +9,7 @@ Layers, each usable alone:
 3. :mod:`softcontact.signal.actuation` — filtering, friction compensation, rest zero → the
    :data:`softcontact.schema.SAMPLES` columns;
 4. :mod:`softcontact.ingest.commands` — ``softcontact ingest``: many files, logs.parquet, the
-   hive-partitioned samples dataset, reruns.
+   per-log samples dataset, the manifest, reruns.
 
 :func:`read_log` runs 1–3 on one file and never raises for a bad file: it returns a
 :class:`LogRead` with a status per finger. :func:`load_log` is the short form for callers that
@@ -75,11 +75,14 @@ def _failed(path: Path, log_id: str, fmt: str | None, message: str) -> LogRead:
     return LogRead(path, log_id, fmt, (FingerRead(None, "failed", message, None),))
 
 
-def _samples_table(finger: str, t, cur, pos, derived: dict[str, np.ndarray]) -> pa.Table:
+def _samples_table(
+    log_id: str, finger: str, t, cur, pos, derived: dict[str, np.ndarray]
+) -> pa.Table:
     from softcontact.ingest.backends import repeat_string
 
     return pa.Table.from_arrays(
         [
+            repeat_string(log_id, len(t)),
             repeat_string(finger, len(t)),
             pa.array(t),
             pa.array(cur),
@@ -157,7 +160,9 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
             continue
         problems = file_problems + list(clean.problems)
         t = clean.t_s
-        samples = _samples_table(name, t, clean.current_a, clean.motor_position_rad, derived)
+        samples = _samples_table(
+            log_id, name, t, clean.current_a, clean.motor_position_rad, derived
+        )
         del derived
         dt = np.diff(t)
         results.append(
