@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import re
 import tomllib
 import types
 import typing
@@ -25,6 +26,9 @@ from softcontact.errors import ConfigError
 
 __all__ = [
     "DEFAULT_PIPELINE",
+    "MAX_SIM_SAMPLES",
+    "MAX_TABLE_POINTS",
+    "RANGES",
     "ActuatorConfig",
     "CsvIngestConfig",
     "EstimateConfig",
@@ -33,6 +37,7 @@ __all__ = [
     "JointConfig",
     "McapIngestConfig",
     "PipelineConfig",
+    "Range",
     "SimulateConfig",
     "TablesConfig",
     "load_pipeline",
@@ -44,21 +49,6 @@ __all__ = [
 DEFAULT_PIPELINE = Path(__file__).resolve().parent / "pipelines" / "dr_hand_index.toml"
 
 PHALANGES = ("MCP", "PIP", "DIP")
-
-
-def _pos(**kw: Any) -> Any:
-    """A field that must be > 0."""
-    return field(metadata={"check": "pos"}, **kw)
-
-
-def _nonneg(**kw: Any) -> Any:
-    """A field that must be >= 0."""
-    return field(metadata={"check": "nonneg"}, **kw)
-
-
-def _frac(**kw: Any) -> Any:
-    """A field that must lie in [0, 1]."""
-    return field(metadata={"check": "frac"}, **kw)
 
 
 @dataclass(frozen=True)
@@ -75,14 +65,14 @@ class JointConfig:
     name: str
     kind: Literal["elastic", "flexure"]
     phalanx: str
-    moment_arm_mm: float = _pos()
-    link_length_mm: float = _pos()
-    stiffness_nmm_per_rad: float | None = _pos(default=None)
-    preload_rad: float = _nonneg(default=0.0)
-    youngs_modulus_mpa: float | None = _pos(default=None)
-    width_mm: float | None = _pos(default=None)
-    thickness_mm: float | None = _pos(default=None)
-    flexure_length_mm: float | None = _pos(default=None)
+    moment_arm_mm: float
+    link_length_mm: float
+    stiffness_nmm_per_rad: float | None = None
+    preload_rad: float = 0.0
+    youngs_modulus_mpa: float | None = None
+    width_mm: float | None = None
+    thickness_mm: float | None = None
+    flexure_length_mm: float | None = None
 
     @property
     def stiffness(self) -> float:
@@ -108,29 +98,29 @@ class FingerConfig:
     joints: tuple[JointConfig, ...]
     #: Offset of the palmar contact surface from the link axis (docs/model.md §6), used by the
     #: simulator's circle contact and by plots.
-    half_thickness_mm: float = _nonneg(default=4.0)
+    half_thickness_mm: float = 4.0
     #: The finger's viscoelastic relaxation time τ, s: every joint's damping is τ times its
     #: stiffness (a Kelvin–Voigt finger), so the joints follow their quasi-static angles
     #: through a first-order lag. 0 is the quasi-static finger. ``calibrate`` identifies it.
-    lag_time_constant_s: float = _nonneg(default=0.0)
+    lag_time_constant_s: float = 0.0
 
 
 @dataclass(frozen=True)
 class ActuatorConfig:
     """Motor, gearhead and sensors (docs/model.md §2)."""
 
-    gear_ratio: float = _pos()
-    efficiency: float = _pos()
-    torque_constant_mnm_per_a: float = _pos()
+    gear_ratio: float
+    efficiency: float
+    torque_constant_mnm_per_a: float
     #: Friction current against the motor while the finger closes (motor turning forward), A.
-    friction_current_a: float = _nonneg()
-    spool_radius_mm: float = _pos()
-    counts_per_rev: float = _pos()
+    friction_current_a: float
+    spool_radius_mm: float
+    counts_per_rev: float
     #: Current-limit of the servo (A), used by the position-servo drive of the simulator.
-    current_limit_a: float = _pos(default=0.25)
+    current_limit_a: float = 0.25
     #: Friction current while the finger opens (motor turning backward), A; unset: the same
     #: as ``friction_current_a``. ``calibrate`` fits both when a log opens the finger.
-    friction_current_opening_a: float | None = _nonneg(default=None)
+    friction_current_opening_a: float | None = None
 
     @property
     def opening_friction_current_a(self) -> float:
@@ -173,16 +163,19 @@ class IngestConfig:
     csv: CsvIngestConfig = CsvIngestConfig()
     mcap: McapIngestConfig = McapIngestConfig()
     #: Zero-phase Butterworth low-pass on current and position (scipy sosfiltfilt).
-    filter_cutoff_hz: float = _pos(default=25.0)
-    filter_order: int = _pos(default=2)
+    filter_cutoff_hz: float = 25.0
+    filter_order: int = 2
     #: Below this |dθ_a/dt| (rad/s, actuator side) the finger is at rest: no friction sign.
-    rest_velocity_rad_s: float = _pos(default=0.02)
+    rest_velocity_rad_s: float = 0.02
     #: Fewer samples than this in a log (per finger) is an error.
-    min_samples: int = _pos(default=50)
+    min_samples: int = 50
     #: A gap between samples larger than this (s) is an error for that log.
-    max_gap_s: float = _pos(default=0.25)
+    max_gap_s: float = 0.25
     #: Duration (s) at the start of the log used as the rest reference for the position zero.
-    rest_window_s: float = _pos(default=0.2)
+    rest_window_s: float = 0.2
+    #: Largest uncompressed MCAP chunk inflated (bytes): a chunk declaring or inflating to
+    #: more is skipped with a message (a decompression bomb costs no more memory than this).
+    max_chunk_bytes: int = 256 * 2**20
 
 
 @dataclass(frozen=True)
@@ -190,14 +183,14 @@ class EstimateConfig:
     """Contact detection and K_c classification."""
 
     #: Torque increase after contact over which K_c is fitted (the paper's ΔT_a), N·mm.
-    kc_window_nmm: float = _pos(default=1.5)
+    kc_window_nmm: float = 1.5
     #: Longer K_c window (N·mm) for contacts whose K_c over ``kc_window_nmm`` is below
     #: ``soft_kc_ratio`` × the preshaping tangent stiffness: MCP and PIP contacts, whose
     #: stiffness rises by under 6 % over the window (docs/model.md §7), so that the longer
     #: secant cuts the K_c noise (≈ 2.8× over 3 N·mm) at little bias. DIP contacts keep
     #: ``kc_window_nmm``. A value ≤ ``kc_window_nmm`` switches it off.
-    kc_window_soft_nmm: float = _pos(default=3.0)
-    soft_kc_ratio: float = _pos(default=3.5)
+    kc_window_soft_nmm: float = 3.0
+    soft_kc_ratio: float = 3.5
     #: ``secant``: the paper's ΔT_a/Δθ_a, a robust straight line over the window (reads a
     #: few % high on the DIP, whose stiffness keeps rising after contact). ``tangent``: the
     #: slope at the contact instant of a parabola joined to the preshaping line: unbiased,
@@ -205,30 +198,30 @@ class EstimateConfig:
     kc_fit: Literal["secant", "hinge", "tangent"] = "secant"
     #: Torque rise after a candidate instant over which detection compares stiffness (N·mm);
     #: longer than the K_c window, so weak stiffness jumps stand out of heavy noise.
-    detect_window_nmm: float = _pos(default=3.0)
+    detect_window_nmm: float = 3.0
     #: Minimum persistent departure from the free curve, in θ_a (rad), to call contact.
-    detect_threshold_rad: float = _pos(default=0.02)
+    detect_threshold_rad: float = 0.02
     #: The departure must persist for this torque increase (N·mm).
-    detect_persist_nmm: float = _pos(default=0.6)
+    detect_persist_nmm: float = 0.6
     #: Actuator motion below this (rad) over the log means no motion.
-    min_motion_rad: float = _pos(default=0.05)
+    min_motion_rad: float = 0.05
     #: Post-/pre-contact stiffness ratio that counts as a contact (model: ≥ 1.76).
-    min_stiffness_ratio: float = _pos(default=1.3)
+    min_stiffness_ratio: float = 1.3
     #: The stiffness jump must exceed this many standard errors (noise).
-    min_significance: float = _pos(default=4.0)
+    min_significance: float = 4.0
     #: Torque span before the contact used for the preshaping slope (N·mm).
-    pre_window_nmm: float = _pos(default=1.5)
+    pre_window_nmm: float = 1.5
     #: Scale K_c by the ratio of the measured to the model preshaping tangent stiffness, which
     #: cancels a gain error (efficiency, torque constant) of the current-to-torque conversion.
     self_calibrate: bool = True
     #: Phalanx confidence below this makes the status ``ambiguous``.
-    min_confidence: float = _frac(default=0.8)
+    min_confidence: float = 0.8
     #: Relative model uncertainty on K_c added in quadrature to the fit's uncertainty.
-    model_rel_uncertainty: float = _nonneg(default=0.04)
+    model_rel_uncertainty: float = 0.04
     #: DIP fraction boundary between position A and B (docs/formats.md: 0.6).
-    dip_ab_boundary: float = _frac(default=0.6)
+    dip_ab_boundary: float = 0.6
     #: DIP position (A/B) posterior below this: status ambiguous (the A/B call is still made).
-    min_dip_confidence: float = _frac(default=0.65)
+    min_dip_confidence: float = 0.65
     #: Finger–object friction coefficients μ that K_c is classified under, with equal prior
     #: (docs/model.md §9): at each μ the contact sticks where its friction ratio allows and
     #: slips on the friction-cone edge elsewhere. ``[0.0]`` is the paper's frictionless
@@ -244,12 +237,12 @@ class EstimateConfig:
 class TablesConfig:
     """The grid of the K_c tables and of the estimator's lookup."""
 
-    ta_min_nmm: float = _pos(default=12.5)
-    ta_max_nmm: float = _pos(default=24.0)
-    ta_step_nmm: float = _pos(default=0.25)
-    fraction_min: float = _frac(default=0.05)
-    fraction_max: float = _frac(default=0.95)
-    fraction_step: float = _pos(default=0.05)
+    ta_min_nmm: float = 12.5
+    ta_max_nmm: float = 24.0
+    ta_step_nmm: float = 0.25
+    fraction_min: float = 0.05
+    fraction_max: float = 0.95
+    fraction_step: float = 0.05
     #: 1-based links to tabulate; empty means every link.
     links: tuple[int, ...] = ()
     #: Torques (N·mm) of the two K_c-vs-position curves of Fig. 8.
@@ -260,37 +253,37 @@ class TablesConfig:
 class SimulateConfig:
     """Sensor and drive settings of the simulator."""
 
-    sample_rate_hz: float = _pos(default=1000.0)
-    jitter_s: float = _nonneg(default=0.0)
-    current_noise_a: float = _nonneg(default=0.002)
-    adc_step_a: float = _nonneg(default=0.001)
+    sample_rate_hz: float = 1000.0
+    jitter_s: float = 0.0
+    current_noise_a: float = 0.002
+    adc_step_a: float = 0.001
     #: Torque ramp rate of the current drive (N·mm/s).
-    ramp_rate_nmm_per_s: float = _pos(default=4.0)
+    ramp_rate_nmm_per_s: float = 4.0
     #: Motor-side speed of the position servo drive (rad/s at the actuator, θ_a).
-    servo_speed_rad_s: float = _pos(default=0.4)
+    servo_speed_rad_s: float = 0.4
     #: Rest before the motion and hold after it (s).
-    rest_s: float = _nonneg(default=0.5)
-    hold_s: float = _nonneg(default=0.5)
+    rest_s: float = 0.5
+    hold_s: float = 0.5
     #: The finger's viscous time constant τ (s): every joint's damping is τ·k_j (a
     #: Kelvin–Voigt finger, simulated in time); 0 is quasi-static.
-    lag_s: float = _nonneg(default=0.0)
+    lag_s: float = 0.0
     #: Actuation torque at the end of a closing (N·mm).
-    final_ta_nmm: float = _pos(default=23.0)
+    final_ta_nmm: float = 23.0
     #: Coulomb friction coefficient μ at the finger–object contact (stick and slip); 0:
     #: frictionless sliding.
-    contact_friction: float = _nonneg(default=0.0)
+    contact_friction: float = 0.0
     #: Each log's friction current is drawn uniformly in i_f·[1 − x, 1 + x] (0: nominal).
-    friction_spread: float = _frac(default=0.0)
+    friction_spread: float = 0.0
     #: One "real finger" per run: joint stiffnesses and preloads drawn uniformly within
     #: ±x of nominal (0: the nominal finger); written to ``true_pipeline.toml``.
-    finger_spread: float = _frac(default=0.0)
+    finger_spread: float = 0.0
     #: Coloured (Ornstein–Uhlenbeck) current noise: SD (A) and correlation time (s).
-    coloured_noise_a: float = _nonneg(default=0.0)
-    coloured_noise_time_s: float = _pos(default=0.05)
+    coloured_noise_a: float = 0.0
+    coloured_noise_time_s: float = 0.05
     #: Encoder counts per motor revolution of the simulated sensor (0: the actuator's).
-    counts_per_rev: float = _nonneg(default=0.0)
+    counts_per_rev: float = 0.0
     #: Free closings with their opening written to ``calibration/`` (0: none).
-    calibration_logs: int = _nonneg(default=0)
+    calibration_logs: int = 0
 
 
 @dataclass(frozen=True)
@@ -312,6 +305,104 @@ class PipelineConfig:
     def replace(self, **changes: Any) -> PipelineConfig:
         """A copy with top-level sections replaced (frozen dataclasses are never mutated)."""
         return dataclasses.replace(self, **changes)
+
+
+# --------------------------------------------------------------------------------------
+# Physical ranges
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Range:
+    """The accepted closed interval ``[lo, hi]`` of a numeric key, and its unit."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+
+    def describe(self) -> str:
+        """``between 0.01 and 100 mm`` for messages and docs/formats.md."""
+        unit = f" {self.unit}" if self.unit else ""
+        return f"between {self.lo:g} and {self.hi:g}{unit}"
+
+
+#: Every numeric key of the pipeline file and the physical range it must lie in, checked at
+#: load (exit 2 naming the key). Keys of array items (``finger.joints``) are written with
+#: ``[]``; the range of an array of numbers applies to each of its numbers. The bounds are
+#: generous for any tendon-driven finger, but keep every quantity finite, away from zero where
+#: it divides, and every grid and simulated log of bounded size. docs/formats.md lists them.
+RANGES: dict[str, Range] = {
+    "finger.half_thickness_mm": Range(0.0, 100.0, "mm"),
+    "finger.lag_time_constant_s": Range(0.0, 10.0, "s"),
+    "finger.joints[].moment_arm_mm": Range(0.01, 100.0, "mm"),
+    "finger.joints[].link_length_mm": Range(0.1, 1000.0, "mm"),
+    "finger.joints[].stiffness_nmm_per_rad": Range(1e-3, 1e6, "N·mm/rad"),
+    "finger.joints[].preload_rad": Range(0.0, 2.0 * math.pi, "rad"),
+    "finger.joints[].youngs_modulus_mpa": Range(1e-3, 1e6, "MPa"),
+    "finger.joints[].width_mm": Range(0.01, 1000.0, "mm"),
+    "finger.joints[].thickness_mm": Range(0.01, 100.0, "mm"),
+    "finger.joints[].flexure_length_mm": Range(0.01, 1000.0, "mm"),
+    "actuator.gear_ratio": Range(0.1, 1e5),
+    "actuator.efficiency": Range(0.01, 1.0),
+    "actuator.torque_constant_mnm_per_a": Range(1e-3, 1e5, "mN·m/A"),
+    "actuator.friction_current_a": Range(0.0, 100.0, "A"),
+    "actuator.spool_radius_mm": Range(0.01, 1000.0, "mm"),
+    "actuator.counts_per_rev": Range(1.0, 1e9, "counts"),
+    "actuator.current_limit_a": Range(1e-4, 1000.0, "A"),
+    "actuator.friction_current_opening_a": Range(0.0, 100.0, "A"),
+    "ingest.filter_cutoff_hz": Range(1e-3, 1e6, "Hz"),
+    "ingest.filter_order": Range(1, 8),
+    "ingest.rest_velocity_rad_s": Range(1e-9, 1000.0, "rad/s"),
+    "ingest.min_samples": Range(2, 1e9, "samples"),
+    "ingest.max_gap_s": Range(1e-9, 3600.0, "s"),
+    "ingest.rest_window_s": Range(1e-6, 3600.0, "s"),
+    "ingest.max_chunk_bytes": Range(1024, 2**32, "bytes"),
+    "estimate.kc_window_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.kc_window_soft_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.soft_kc_ratio": Range(1e-3, 1000.0),
+    "estimate.detect_window_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.detect_threshold_rad": Range(1e-6, 10.0, "rad"),
+    "estimate.detect_persist_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.min_motion_rad": Range(1e-6, 100.0, "rad"),
+    "estimate.min_stiffness_ratio": Range(1e-3, 1000.0),
+    "estimate.min_significance": Range(1e-3, 1000.0, "standard errors"),
+    "estimate.pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.min_confidence": Range(0.0, 1.0),
+    "estimate.model_rel_uncertainty": Range(0.0, 10.0),
+    "estimate.dip_ab_boundary": Range(0.0, 1.0),
+    "estimate.min_dip_confidence": Range(0.0, 1.0),
+    "estimate.friction_coefficients": Range(0.0, 10.0),
+    "estimate.friction_prior": Range(0.0, 1e6),
+    "tables.ta_min_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "tables.ta_max_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "tables.ta_step_nmm": Range(1e-4, 1000.0, "N·mm"),
+    "tables.fraction_min": Range(0.0, 1.0),
+    "tables.fraction_max": Range(0.0, 1.0),
+    "tables.fraction_step": Range(1e-4, 1.0),
+    "tables.links": Range(1, 1000),
+    "tables.plot_torques_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "simulate.sample_rate_hz": Range(1.0, 1e6, "Hz"),
+    "simulate.jitter_s": Range(0.0, 1.0, "s"),
+    "simulate.current_noise_a": Range(0.0, 10.0, "A"),
+    "simulate.adc_step_a": Range(0.0, 10.0, "A"),
+    "simulate.ramp_rate_nmm_per_s": Range(1e-3, 1e4, "N·mm/s"),
+    "simulate.servo_speed_rad_s": Range(1e-4, 1000.0, "rad/s"),
+    "simulate.rest_s": Range(0.0, 3600.0, "s"),
+    "simulate.hold_s": Range(0.0, 3600.0, "s"),
+    "simulate.lag_s": Range(0.0, 10.0, "s"),
+    "simulate.final_ta_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "simulate.contact_friction": Range(0.0, 10.0),
+    "simulate.friction_spread": Range(0.0, 1.0),
+    "simulate.finger_spread": Range(0.0, 1.0),
+    "simulate.coloured_noise_a": Range(0.0, 10.0, "A"),
+    "simulate.coloured_noise_time_s": Range(1e-6, 1000.0, "s"),
+    "simulate.counts_per_rev": Range(0.0, 1e9, "counts"),
+    "simulate.calibration_logs": Range(0, 10_000, "logs"),
+}
+#: Most points (torques × fractions) of the K_c table grid.
+MAX_TABLE_POINTS = 1_000_000
+#: Most samples (or internal time steps) of one simulated log.
+MAX_SIM_SAMPLES = 50_000_000
 
 
 # --------------------------------------------------------------------------------------
@@ -384,9 +475,7 @@ def _build(cls: type, table: Any, prefix: str, source: str) -> Any:
                 raise ConfigError("missing key", source=source, key=key)
             continue
         value = _coerce(hints[name], table[name], key, source)
-        check = f.metadata.get("check")
-        if check and value is not None:
-            _check_range(check, value, key, source)
+        _check_range(hints[name], value, key, source)
         kwargs[name] = value
     return cls(**kwargs)
 
@@ -447,13 +536,29 @@ def _tname(value: Any) -> str:
     }.get(type(value), type(value).__name__) + f" ({value!r})"
 
 
-def _check_range(check: str, value: Any, key: str, source: str) -> None:
-    if check == "pos" and not value > 0:
-        raise ConfigError(f"must be > 0, got {value}", source=source, key=key)
-    if check == "nonneg" and not value >= 0:
-        raise ConfigError(f"must be >= 0, got {value}", source=source, key=key)
-    if check == "frac" and not 0 <= value <= 1:
-        raise ConfigError(f"must be between 0 and 1, got {value}", source=source, key=key)
+def _is_numeric(tp: Any) -> bool:
+    """Whether a field holds numbers: float, int, optional or an array of them."""
+    if tp in (float, int):
+        return True
+    args = [a for a in typing.get_args(tp) if a is not type(None) and a is not Ellipsis]
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType, tuple):
+        return any(_is_numeric(a) for a in args)
+    return False
+
+
+def _check_range(tp: Any, value: Any, key: str, source: str) -> None:
+    """A numeric key's value (each number of an array) inside its :data:`RANGES` entry."""
+    if not _is_numeric(tp):
+        return
+    rng = RANGES.get(re.sub(r"\[\d+\]", "[]", key))
+    if rng is None:  # pragma: no cover - programming error, caught by the tests
+        raise TypeError(f"numeric pipeline key {key} has no entry in RANGES")
+    items = value if isinstance(value, tuple) else (value,)
+    for i, v in enumerate(items):
+        if v is not None and not rng.lo <= v <= rng.hi:
+            where = f"{key}[{i}]" if isinstance(value, tuple) else key
+            raise ConfigError(f"must be {rng.describe()}, got {v!r}", source=source, key=where)
 
 
 def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
@@ -526,10 +631,6 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
             )
         if link in t.links[:i]:
             raise ConfigError(f"link {link} listed twice", source=source, key=f"tables.links[{i}]")
-    if cfg.actuator.efficiency > 1:
-        raise ConfigError(
-            f"must be <= 1, got {cfg.actuator.efficiency}", source=source, key="actuator.efficiency"
-        )
     e = cfg.estimate
     if e.friction_prior and (
         len(e.friction_prior) != len(e.friction_coefficients)
@@ -548,7 +649,53 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
             source=source,
             key="estimate.friction_coefficients",
         )
-    if cfg.ingest.filter_order > 8:
+    _check_columns(cfg.ingest.csv, source)
+    _check_sizes(cfg, source)
+
+
+def _check_columns(c: CsvIngestConfig, source: str) -> None:
+    """The CSV columns of time, current, position (and finger) are four different columns."""
+    seen: dict[str, str] = {}
+    for role in ("time", "current", "position", "finger"):
+        col = getattr(c, f"{role}_column")
+        if col in seen:
+            raise ConfigError(
+                f"{col!r} is already ingest.csv.{seen[col]}_column; each must be its own column",
+                source=source,
+                key=f"ingest.csv.{role}_column",
+            )
+        seen[col] = role
+
+
+def _check_sizes(cfg: PipelineConfig, source: str) -> None:
+    """Derived quantities stay in range: flexure stiffness, table grid, simulated log length."""
+    stiff = RANGES["finger.joints[].stiffness_nmm_per_rad"]
+    for i, j in enumerate(cfg.finger.joints):
+        if j.stiffness_nmm_per_rad is None and not stiff.lo <= j.stiffness <= stiff.hi:
+            raise ConfigError(
+                f"the flexure's stiffness E·w·t³/(12·d) = {j.stiffness:.3g} N·mm/rad must be "
+                f"{stiff.describe()}",
+                source=source,
+                key=f"finger.joints[{i}].youngs_modulus_mpa",
+            )
+    t = cfg.tables
+    n_ta = (t.ta_max_nmm - t.ta_min_nmm) / t.ta_step_nmm + 1
+    n_fr = (t.fraction_max - t.fraction_min) / t.fraction_step + 1
+    if n_ta * n_fr > MAX_TABLE_POINTS:
         raise ConfigError(
-            f"must be <= 8, got {cfg.ingest.filter_order}", source=source, key="ingest.filter_order"
+            f"the K_c grid would have {n_ta * n_fr:.3g} points (torques × fractions; at most "
+            f"{MAX_TABLE_POINTS}); use a larger step",
+            source=source,
+            key="tables.ta_step_nmm",
+        )
+    sim = cfg.simulate
+    ramp_s = sim.final_ta_nmm / sim.ramp_rate_nmm_per_s
+    longest = 2 * (sim.rest_s + ramp_s) + sim.hold_s + 3 * sim.lag_s
+    n_sim = longest * max(sim.sample_rate_hz, 1000.0)
+    if n_sim > MAX_SIM_SAMPLES:
+        raise ConfigError(
+            f"a simulated closing ({longest:.3g} s) would have {n_sim:.3g} samples (at most "
+            f"{MAX_SIM_SAMPLES}); lower it or the durations",
+            source=source,
+            key="simulate.sample_rate_hz",
         )

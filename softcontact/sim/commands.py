@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softcontact.config import PipelineConfig
-from softcontact.errors import ModelError, OutputError, UsageError
+from softcontact.config import MAX_SIM_SAMPLES, PipelineConfig
+from softcontact.errors import ConfigError, ModelError, OutputError, UsageError
 from softcontact.io.atomic import clean_stale, staged_dir
 from softcontact.model.finger import FingerModel
 from softcontact.model.preshaping import actuator_angle
@@ -407,6 +407,12 @@ def simulate_hand(
     duration = sim.rest_s + motion + sim.hold_s + 3.0 * fx.lag_s
     if fx.opening:
         duration += motion + sim.rest_s
+    if not duration * max(rate, 1000.0) <= MAX_SIM_SAMPLES:
+        raise ConfigError(
+            f"a simulated closing of {duration:.3g} s at {rate:g} Hz exceeds {MAX_SIM_SAMPLES} "
+            "samples; lower it or the durations (simulate.servo_speed_rad_s, ramp_rate_nmm_per_s)",
+            key="simulate.sample_rate_hz",
+        )
     rng = np.random.default_rng(seed)
     t_rel = sample_times(duration, rate, jitter, rng)
     t0 = _clock(rng, time_origin)

@@ -170,31 +170,31 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "zero link length",
         _set("finger.joints[6].link_length_mm", 0.0),
         "finger.joints[6].link_length_mm",
-        "must be > 0",
+        "must be between",
     ),
     (
         "negative moment arm",
         _set("finger.joints[5].moment_arm_mm", -2.5),
         "finger.joints[5].moment_arm_mm",
-        "must be > 0",
+        "must be between",
     ),
     (
         "negative stiffness",
         _set("finger.joints[0].stiffness_nmm_per_rad", -12.8),
         "finger.joints[0].stiffness_nmm_per_rad",
-        "must be > 0",
+        "must be between",
     ),
     (
         "zero Young's modulus",
         _set("finger.joints[2].youngs_modulus_mpa", 0.0),
         "finger.joints[2].youngs_modulus_mpa",
-        "must be > 0",
+        "must be between",
     ),
     (
         "negative preload",
         _set("finger.joints[4].preload_rad", -0.1),
         "finger.joints[4].preload_rad",
-        "must be >= 0",
+        "must be between",
     ),
     (
         "flexure with preload",
@@ -229,7 +229,7 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
     ("duplicate joint name", _dup_name, "finger.joints[3].name", "duplicate joint name"),
     ("no joints", _no_joints, "finger.joints", "at least one joint"),
     ("link out of range", _set("tables.links", [1, 8]), "tables.links[1]", "out of range"),
-    ("link zero", _set("tables.links", [0]), "tables.links[0]", "out of range"),
+    ("link zero", _set("tables.links", [0]), "tables.links[0]", "must be between 1 and"),
     ("link twice", _set("tables.links", [7, 5, 7]), "tables.links[2]", "listed twice"),
     (
         "ta_max equal ta_min",
@@ -247,14 +247,19 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "fraction above 1",
         _set("tables.fraction_max", 1.5),
         "tables.fraction_max",
-        "between 0 and 1",
+        "must be between 0 and 1,",
     ),
-    ("efficiency above 1", _set("actuator.efficiency", 1.2), "actuator.efficiency", "<= 1"),
+    (
+        "efficiency above 1",
+        _set("actuator.efficiency", 1.2),
+        "actuator.efficiency",
+        "between 0.01 and 1,",
+    ),
     (
         "negative friction",
         _set("actuator.friction_current_a", -0.01),
         "actuator.friction_current_a",
-        "must be >= 0",
+        "must be between",
     ),
 ]
 
