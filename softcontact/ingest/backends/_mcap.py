@@ -20,6 +20,7 @@ mcap's own exceptions: what was read before the damage is kept (status ``partial
 from __future__ import annotations
 
 import contextlib
+import os
 import struct
 import zlib
 from collections.abc import Callable
@@ -28,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from softcontact.config import IngestConfig
 from softcontact.errors import ReaderError
 from softcontact.ingest.backends import MCAP_MAGIC, Problems
 
@@ -41,8 +43,6 @@ __all__ = [
 ]
 
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 3, 4, 5, 6
-#: Refuse a chunk declaring more than this many uncompressed bytes (a corrupt size field).
-_MAX_CHUNK_BYTES = 2**31
 #: Unchunked messages are decoded in batches of about this many bytes.
 _LOOSE_BATCH_BYTES = 1 << 22
 
@@ -142,27 +142,59 @@ class _State:
         self.selected[cid] = bool(self.select(info))
 
 
+class _ChunkTooLargeError(ValueError):
+    """A chunk inflates (or says it inflates) beyond what may be inflated."""
+
+
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """Inflate a chunk's records, never producing more than ``size + 1`` bytes.
+
+    ``size`` is the chunk's declared ``uncompressed_size`` (already within
+    ``ingest.max_chunk_bytes``). A frame header declaring more, or output going past it,
+    raises :class:`_ChunkTooLargeError` after at most ``size + 1`` bytes were produced: a
+    small file inflating to gigabytes costs no more memory or time than an honest chunk."""
     if compression == "":
         return data
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
+        declared = zstandard.frame_content_size(data)
+        if declared > size:  # -1: the frame does not say
+            raise _ChunkTooLargeError(f"its zstd frame declares {declared} bytes")
+        parts, got = [], 0
+        with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as r:
+            while got <= size:
+                part = r.read(size + 1 - got)
+                if not part:
+                    break
+                parts.append(part)
+                got += len(part)
+        out = parts[0] if len(parts) == 1 else b"".join(parts)
+    elif compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(data)
-    raise ValueError(f"unknown chunk compression {compression!r}")
+        declared = lz4.frame.get_frame_info(data).get("content_size") or 0
+        if declared > size:  # 0: the frame does not say
+            raise _ChunkTooLargeError(f"its lz4 frame declares {declared} bytes")
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    else:
+        raise ValueError(f"unknown chunk compression {compression!r}")
+    if len(out) > size:
+        raise _ChunkTooLargeError("it inflates to more")
+    return out
 
 
-def _run_length(buf: bytes, pos: int, end: int, stride: int, length: int) -> int:
-    """How many message records of this same length follow each other from ``pos`` (≥ 1).
+def _run_length(
+    buf: bytes, pos: int, end: int, stride: int, length: int, op: int = _OP_MESSAGE
+) -> int:
+    """How many records of opcode ``op`` and this same length follow each other from ``pos``
+    (≥ 1).
 
     Checked in growing windows (16, 128, 1024, ... records), so that a chunk of records of
-    varying lengths costs O(records), not O(records²)."""
+    varying lengths costs O(records), not O(records²), and a run of padding (zero bytes are
+    empty records of opcode 0) is skipped without a Python step per record."""
     n_fit = (end - pos) // stride
-    if n_fit < 2 or buf[pos + stride] != _OP_MESSAGE:
+    if n_fit < 2 or buf[pos + stride] != op:
         return 1
     if struct.unpack_from("<Q", buf, pos + stride + 1)[0] != length:
         return 1
@@ -172,7 +204,7 @@ def _run_length(buf: bytes, pos: int, end: int, stride: int, length: int) -> int
         at = pos + k * stride
         ops = np.ndarray((m,), np.uint8, buffer=buf, offset=at, strides=(stride,))
         lens = np.ndarray((m,), "<u8", buffer=buf, offset=at + 1, strides=(stride,))
-        ok = (ops == _OP_MESSAGE) & (lens == length)
+        ok = (ops == op) & (lens == length)
         if not ok.all():
             return k + int(np.argmin(ok))
         k += m
@@ -235,6 +267,9 @@ def _walk(
         elif op == _OP_CHANNEL:
             _flush_loose(loose, state, emit, verified)
             state.add_channel(*_channel_from(buf, pos + 9, rec_end))
+        else:  # a record skipped here (padding, unknown opcode): skip its whole run at once
+            pos += _run_length(buf, pos, end, 9 + length, length, op) * (9 + length)
+            continue
         pos = rec_end
     _flush_loose(loose, state, emit, verified)
 
@@ -314,6 +349,7 @@ def stream_batches(
     problems: Problems,
     *,
     stats: McapStats | None = None,
+    max_chunk_bytes: int = IngestConfig.max_chunk_bytes,
 ) -> McapStats:
     """Read ``path`` front to back and call ``emit`` with every batch of selected messages.
 
@@ -329,6 +365,8 @@ def stream_batches(
         Damage found (truncation, CRC failures, bad records) is added here.
     stats : McapStats, optional
         Filled in place as reading goes (useful when ``emit`` stops the reading by raising).
+    max_chunk_bytes : int
+        Chunks declaring more uncompressed bytes are skipped (``ingest.max_chunk_bytes``).
 
     Returns
     -------
@@ -355,10 +393,12 @@ def stream_batches(
         if f.read(8) != MCAP_MAGIC:
             raise ReaderError(f"{path}: not an MCAP file (bad magic)")
         f.seek(0)
+        # No record is longer than the file: a corrupt length never allocates more.
         reader = StreamReader(
             f,
             emit_chunks=True,
             validate_crcs=True,
+            record_size_limit=os.fstat(f.fileno()).st_size,
         )
         records = reader.records
         loose = bytearray()
@@ -411,11 +451,22 @@ def stream_batches(
                     loose.clear()
                     loose_count = 0
                 size = rec.uncompressed_size
-                if size > _MAX_CHUNK_BYTES:
-                    problems.add(f"declares {size} bytes; chunk skipped", where)
+                if size > max_chunk_bytes:
+                    problems.add(
+                        f"declares {size} uncompressed bytes, more than ingest.max_chunk_bytes "
+                        f"({max_chunk_bytes}); chunk skipped",
+                        where,
+                    )
                     continue
                 try:
                     buf = _decompress(rec.compression, rec.data, size)
+                except _ChunkTooLargeError as exc:
+                    problems.add(
+                        f"declares {size} uncompressed bytes but {exc} (a decompression bomb "
+                        "or corrupt size); chunk skipped",
+                        where,
+                    )
+                    continue
                 except ValueError as exc:
                     if "unknown chunk compression" in str(exc):
                         problems.add(f"{exc}; chunk skipped", where)

@@ -140,7 +140,9 @@ def read_mcap_json_log(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResu
                 batch.verified,
             )
 
-    stats = stream_batches(path, select, on_batch, problems)
+    stats = stream_batches(
+        path, select, on_batch, problems, max_chunk_bytes=cfg.ingest.max_chunk_bytes
+    )
     if not any(select(ch) for ch in stats.channels.values()):
         if stats.truncated and not stats.channels:
             first = problems.lines()[0].replace("; read up to there", "")

@@ -355,7 +355,13 @@ def read_mcap_ros2_log(
         position_gain=cfg.actuator.gear_ratio if m.position_side == "output" else 1.0,
         fast=fast,
     )
-    stats = stream_batches(path, select, lambda b: _on_batch(acc, b), acc.problems)
+    stats = stream_batches(
+        path,
+        select,
+        lambda b: _on_batch(acc, b),
+        acc.problems,
+        max_chunk_bytes=cfg.ingest.max_chunk_bytes,
+    )
     if not any(select(ch) for ch in stats.channels.values()):
         if stats.truncated and not stats.channels:
             first = acc.problems.lines()[0].replace("; read up to there", "")
