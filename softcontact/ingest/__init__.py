@@ -30,9 +30,13 @@ from softcontact.errors import InputError, ReaderError
 from softcontact.schema import SAMPLES
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
     import pandas as pd
 
     from softcontact.config import PipelineConfig
+    from softcontact.ingest.backends import ReadResult
+    from softcontact.ingest.validate import CleanSamples
 
 __all__ = ["FingerRead", "LogRead", "load_log", "read_log"]
 
@@ -93,6 +97,46 @@ def _samples_table(finger: str, t, cur, pos, derived: dict[str, np.ndarray]) -> 
     )
 
 
+def _split_fingers(read: ReadResult) -> tuple[list[str], Iterator[tuple]]:
+    """The finger ids of a read, and per finger ``(name, t, current, position, source)``.
+
+    One dictionary encoding and one stable sort for all fingers: the cost is linear in the
+    rows whatever the number of fingers (filtering once per finger was quadratic)."""
+    table = read.table
+    cols = [table.column(c).to_numpy() for c in ("t_s", "current_a", "motor_position_rad")]
+    enc = pc.dictionary_encode(table.column("finger"), null_encoding="encode").combine_chunks()
+    names = enc.dictionary.to_pylist()
+    if len(names) <= 1:
+        return names, iter([(n, *cols, read.source_index) for n in names])
+    codes = enc.indices.to_numpy(zero_copy_only=False)
+    order = np.argsort(codes, kind="stable")
+    bounds = np.searchsorted(codes[order], np.arange(len(names) + 1))
+    src_all = read.index()
+
+    def each() -> Iterator[tuple]:
+        for k, name in enumerate(names):
+            idx = order[bounds[k] : bounds[k + 1]]
+            yield (name, *(c[idx] for c in cols), src_all[idx])
+
+    return names, each()
+
+
+def _derived(clean: CleanSamples, cfg: PipelineConfig) -> dict[str, np.ndarray]:
+    """The SAMPLES columns of validated samples, all finite (or InputError: never ``ok``)."""
+    from softcontact.signal.actuation import actuation_arrays
+
+    with np.errstate(all="ignore"):
+        derived = actuation_arrays(clean.t_s, clean.current_a, clean.motor_position_rad, cfg)
+    for name in ("ta_nmm", "theta_a_rad", "theta_a_velocity_rad_s"):
+        finite = np.isfinite(derived[name])
+        if not finite.all():
+            raise InputError(
+                f"{name} is not finite after conversion ({int((~finite).sum())} samples, first "
+                f"at sample {int(np.argmin(finite)) + 1}); check the actuator settings"
+            )
+    return derived
+
+
 def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None) -> LogRead:
     """Read one motor log (any format) into per-finger SAMPLES tables.
 
@@ -112,33 +156,23 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
         one-line messages naming the file, the row or message, and what is wrong.
     """
     from softcontact.ingest.backends import backend_for
-    from softcontact.ingest.validate import validate_finger
-    from softcontact.signal.actuation import actuation_arrays
+    from softcontact.ingest.validate import CURRENT_LIMIT_FACTOR, validate_finger
 
     path = Path(path)
     log_id = path.stem if log_id is None else log_id
     try:
         backend = backend_for(path)
-        read = backend.read(path, cfg, log_id)
+        # Unit conversions may overflow on absurd values: they become inf, and validation
+        # drops them as rows (no numpy warning reaches the user).
+        with np.errstate(over="ignore", invalid="ignore"):
+            read = backend.read(path, cfg, log_id)
     except ReaderError as exc:
         return _failed(path, log_id, None, " ".join(str(exc).split()))
     file_problems = list(read.problems)
-    table = read.table
-    fingers_col = table.column("finger")
-    names = pc.unique(fingers_col).to_pylist()
     results: list[FingerRead] = []
     ing = cfg.ingest
-    for name in names:
-        if len(names) == 1:
-            sub, src = table, read.source_index
-        else:
-            mask = pc.equal(fingers_col, name)
-            sub = table.filter(mask)
-            src = read.index()[mask.to_numpy(zero_copy_only=False)]
-        t = sub.column("t_s").to_numpy()
-        cur = sub.column("current_a").to_numpy()
-        pos = sub.column("motor_position_rad").to_numpy()
-        del sub
+    names, fingers = _split_fingers(read)
+    for name, t, cur, pos, src in fingers:
         prefix = f"{path}: " if len(names) == 1 else f"{path}: finger {name!r}: "
         try:
             clean = validate_finger(
@@ -149,8 +183,9 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
                 unit=read.unit,
                 min_samples=ing.min_samples,
                 max_gap_s=ing.max_gap_s,
+                max_abs_current_a=CURRENT_LIMIT_FACTOR * cfg.actuator.current_limit_a,
             )
-            derived = actuation_arrays(clean.t_s, clean.current_a, clean.motor_position_rad, cfg)
+            derived = _derived(clean, cfg)
         except (ReaderError, InputError) as exc:
             detail = "; ".join([str(exc), *file_problems])
             results.append(FingerRead(name, "failed", prefix + detail, None))
@@ -172,7 +207,6 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
                 t_end_s=float(t[-1]),
             )
         )
-    del table
     if not results:
         return _failed(path, log_id, read.format, f"{path}: no samples")
     return LogRead(path, log_id, read.format, tuple(results))

@@ -42,6 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from softcontact.errors import OutputError, UsageError
+from softcontact.ingest.backends import special_kind
 from softcontact.io.atomic import staged_dir
 from softcontact.io.partitions import partition_name
 from softcontact.results import CommandResult, exit_code_for
@@ -52,7 +53,7 @@ if TYPE_CHECKING:
     from softcontact.ingest import LogRead
     from softcontact.progress import Progress
 
-__all__ = ["discover_logs", "run_ingest", "sha256_file"]
+__all__ = ["discover_logs", "run_ingest", "scan_logs", "sha256_file"]
 
 _SUFFIXES = (".csv", ".mcap")
 
@@ -63,8 +64,16 @@ _NOT_LOGS = frozenset({"labels.csv", "truth.csv"})
 
 
 def discover_logs(paths: list[Path]) -> list[Path]:
+    """The log files named by ``paths`` (see :func:`scan_logs`, whose skipped entries are
+    dropped here)."""
+    return scan_logs(paths)[0]
+
+
+def scan_logs(paths: list[Path]) -> tuple[list[Path], list[str]]:
     """The log files named by ``paths`` (files as given, folders searched recursively;
-    a folder scan skips ``labels.csv`` and ``truth.csv``).
+    a folder scan skips ``labels.csv`` and ``truth.csv``), and one message per entry skipped
+    because it is not a regular file (a FIFO, socket or device is never opened). An entry
+    that cannot be followed (a symlink loop, a dangling link) is kept: it fails alone.
 
     Raises
     ------
@@ -72,6 +81,7 @@ def discover_logs(paths: list[Path]) -> list[Path]:
         A path does not exist, or no log file was found.
     """
     found: list[Path] = []
+    skipped: list[str] = []
     seen: set[Path] = set()
     for p in paths:
         p = Path(p)
@@ -92,14 +102,25 @@ def discover_logs(paths: list[Path]) -> list[Path]:
         else:
             items = [p]
         for item in items:
-            key = item.resolve()
+            try:
+                kind = special_kind(os.stat(item).st_mode)
+            except OSError:
+                kind = ""  # a loop or dangling link: read_log names the fault
+            if kind:
+                skipped.append(f"{item}: {kind}, not a regular file; skipped")
+                continue
+            try:
+                key = item.resolve()
+            except (OSError, RuntimeError):  # symlink loop
+                key = item.absolute()
             if key not in seen:
                 seen.add(key)
                 found.append(item)
     if not found:
         shown = ", ".join(str(p) for p in paths[:3])
-        raise UsageError(f"no *.csv or *.mcap log files found in {shown}")
-    return found
+        extra = f" ({skipped[0]})" if skipped else ""
+        raise UsageError(f"no *.csv or *.mcap log files found in {shown}{extra}")
+    return found, skipped
 
 
 def sha256_file(path: Path) -> str:
@@ -239,7 +260,9 @@ def run_ingest(
     if not paths:
         raise UsageError("no log files or folders given")
     out = Path(out)
-    logs = discover_logs(list(paths))
+    logs, not_files = scan_logs(list(paths))
+    for line in not_files:
+        warn(line)
     _check_out(out, list(paths))
     _clean_stale(out)
     previous = {} if force else _previous(out, warn)
@@ -301,8 +324,10 @@ def run_ingest(
         "counts": counts,
         "samples": sum(e["samples"] for e in entries),
         "logs": entries,
+        "not_read": not_files,
     }
-    return CommandResult(code, summary, _text(entries, counts, out))
+    listed = [f"not read: {line}" for line in not_files]
+    return CommandResult(code, summary, "\n".join([_text(entries, counts, out), *listed]))
 
 
 def _ingest_one(
@@ -348,16 +373,20 @@ def _ingest_one(
     tables = [f.samples for f in lr.fingers if f.samples is not None]
     if tables:
         dest = samples_dir / part
-        dest.parent.mkdir(parents=True)
         whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
-        # Dictionary encoding only pays for the finger ids and the direction; column
-        # statistics only for time (nothing filters on the others). Both halve write time.
-        pq.write_table(
-            whole,
-            dest,
-            use_dictionary=["finger", "direction"],
-            write_statistics=["t_s"],
-        )
+        try:
+            dest.parent.mkdir(parents=True)
+            # Dictionary encoding only pays for the finger ids and the direction; column
+            # statistics only for time (nothing filters on the others). Both halve write time.
+            pq.write_table(
+                whole,
+                dest,
+                use_dictionary=["finger", "direction"],
+                write_statistics=["t_s"],
+            )
+        except OSError as exc:  # e.g. a log_id too long for a folder name
+            msg = f"{path}: cannot write its samples ({exc.strerror or exc}); log not ingested"
+            return [_bare_row(log_id, source, sha, digest, msg)], False
         del whole
     del tables
     return _rows_for(lr, source, sha, digest), False

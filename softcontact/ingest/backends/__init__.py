@@ -19,6 +19,8 @@ Adding a format touches one new module and :data:`BACKENDS`.
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +43,7 @@ __all__ = [
     "backend_for",
     "canonical_table",
     "repeat_string",
+    "special_kind",
 ]
 
 #: The 8 bytes every MCAP file starts with.
@@ -182,7 +185,12 @@ def backend_for(path: Path) -> Backend:
     from softcontact.errors import ReaderError
 
     try:
-        with open(path, "rb") as f:
+        # Non-blocking: opening a FIFO must not wait for a writer; fstat then refuses it.
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as f:
+            kind = special_kind(os.fstat(f.fileno()).st_mode)
+            if kind:
+                raise ReaderError(f"{path}: {kind}, not a regular file; not read")
             head = f.read(65536)
     except OSError as exc:
         raise ReaderError(f"{path}: cannot open ({exc.strerror})") from None
@@ -194,6 +202,23 @@ def backend_for(path: Path) -> Backend:
 
         raise ReaderError(f"{path}: no usable channel ({describe_channels(path)})")
     raise ReaderError(f"{path}: not a CSV or MCAP motor log")  # pragma: no cover
+
+
+def special_kind(mode: int) -> str:
+    """``""`` for a regular file, else what it is (``a FIFO``, ``a socket``, ...): only regular
+    files are read (opening a FIFO blocks, a device never ends)."""
+    if stat.S_ISREG(mode):
+        return ""
+    for test, kind in (
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISDIR, "a folder"),
+    ):
+        if test(mode):
+            return kind
+    return "not a regular file"  # pragma: no cover
 
 
 def all_backends() -> tuple[Backend, ...]:
