@@ -1,6 +1,9 @@
 """Checks every log passes after reading, whatever its format: one finger's samples at a time.
 
 * NaN/inf (or empty) time, current or position: the row is dropped and reported (partial).
+* A value beyond any physical range — |current| over :data:`CURRENT_LIMIT_FACTOR` times the
+  actuator's current limit, |motor position| over :data:`MAX_ABS_POSITION_RAD`, |time| over
+  :data:`MAX_ABS_TIME_S` — is not a measurement: the row is dropped and reported (partial).
 * Fewer than ``ingest.min_samples`` samples left: the finger fails.
 * Time not strictly increasing — a duplicate or a step backwards: the finger fails (the order
   of the samples cannot be trusted; nothing is re-sorted behind the user's back).
@@ -19,7 +22,20 @@ import numpy as np
 
 from softcontact.errors import ReaderError
 
-__all__ = ["CleanSamples", "validate_finger"]
+__all__ = [
+    "CURRENT_LIMIT_FACTOR",
+    "MAX_ABS_POSITION_RAD",
+    "MAX_ABS_TIME_S",
+    "CleanSamples",
+    "validate_finger",
+]
+
+#: A current beyond this many times ``actuator.current_limit_a`` is not a measurement.
+CURRENT_LIMIT_FACTOR = 100.0
+#: A motor position beyond this (rad; 1.6·10⁸ revolutions) is beyond any plausible travel.
+MAX_ABS_POSITION_RAD = 1e9
+#: A time beyond this (s; 3000 years from the clock's origin) is not a clock reading.
+MAX_ABS_TIME_S = 1e11
 
 
 @dataclass(frozen=True)
@@ -42,6 +58,7 @@ def validate_finger(
     unit: str,
     min_samples: int,
     max_gap_s: float,
+    max_abs_current_a: float = np.inf,
 ) -> CleanSamples:
     """Check and clean one finger's samples.
 
@@ -58,6 +75,8 @@ def validate_finger(
         Fewest samples accepted.
     max_gap_s : float
         Largest interval between samples accepted (s).
+    max_abs_current_a : float
+        Largest |current| that is a measurement (A); beyond it the row is dropped.
 
     Returns
     -------
@@ -81,15 +100,23 @@ def validate_finger(
 
     problems: list[str] = []
     finite = [np.isfinite(a) for a in (t, cur, pos)]
-    good = finite[0] & finite[1] & finite[2]
+    limits = (MAX_ABS_TIME_S, max_abs_current_a, MAX_ABS_POSITION_RAD)
+    with np.errstate(invalid="ignore"):
+        plausible = [np.abs(a) <= lim for a, lim in zip((t, cur, pos), limits, strict=True)]
+    good = finite[0] & finite[1] & finite[2] & plausible[0] & plausible[1] & plausible[2]
     if not good.all():
-        for name, ok in zip(("time", "current", "position"), finite, strict=True):
-            bad = ~ok
-            if bad.any():
-                k = int(bad.sum())
-                first = int(where()[np.argmax(bad)])
-                tail = f" ({k} {unit}s)" if k > 1 else ""
-                problems.append(f"{unit} {first}: {name} is empty, NaN or inf; dropped{tail}")
+        names = ("time", "current", "position")
+        units = ("s", "A", "rad")
+        for name, ok, fine, lim, u in zip(names, finite, plausible, limits, units, strict=True):
+            for bad, what in (
+                (~ok, "is empty, NaN or inf"),
+                (ok & ~fine, f"is beyond any physical range (|{name}| > {lim:g} {u})"),
+            ):
+                if bad.any():
+                    k = int(bad.sum())
+                    first = int(where()[np.argmax(bad)])
+                    tail = f" ({k} {unit}s)" if k > 1 else ""
+                    problems.append(f"{unit} {first}: {name} {what}; dropped{tail}")
         t, cur, pos = t[good], cur[good], pos[good]
         cache[0] = where(good)
     n = len(t)

@@ -26,8 +26,9 @@ from __future__ import annotations
 import csv
 import math
 import os
+import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -192,28 +193,8 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     if "finger" in keep:
         types[keep["finger"]] = pa.string()
 
-    bad_rows: list[tuple[int | None, str, int, int]] = []
-
-    def on_invalid(row: pacsv.InvalidRow) -> str:
-        bad_rows.append((row.number, row.text, row.expected_columns, row.actual_columns))
-        return "skip"
-
-    def parse(col_types: dict[str, pa.DataType], threads: bool) -> pa.Table:
-        bad_rows.clear()
-        # A file stream from the header on: memory stays at the parsed table (a memory map
-        # would add the whole file to the resident set).
-        src = pa.OSFile(str(path))
-        src.seek(offset)
-        return pacsv.read_csv(
-            src,
-            read_options=pacsv.ReadOptions(
-                column_names=internal, skip_rows=1, use_threads=threads, block_size=1 << 20
-            ),
-            parse_options=pacsv.ParseOptions(invalid_row_handler=on_invalid),
-            convert_options=pacsv.ConvertOptions(
-                column_types=col_types, include_columns=list(types), strings_can_be_null=True
-            ),
-        )
+    parse = _Parser(path, offset, internal, list(types))
+    bad_rows = parse.bad_rows
 
     used = types
     try:
@@ -268,6 +249,13 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
         out = canonical_table(log_id, [cfg.finger.name], None, t, cur, pos)
         return ReadResult(out, lines, "line", "csv", problems.lines())
     fcol = pc.utf8_trim_whitespace(table.column(keep["finger"]))
+    if parse.repaired is not None:
+        not_utf8 = pc.fill_null(pc.match_substring(fcol, "\ufffd"), False).to_numpy(
+            zero_copy_only=False
+        )
+        if not_utf8.any():
+            line = int(lines()[np.argmax(not_utf8)])
+            raise ReaderError(f"{path}: line {line}: finger cell is not UTF-8 text")
     empty = pc.fill_null(pc.equal(fcol, ""), True).to_numpy(zero_copy_only=False)
     if empty.any():
         first = int(lines()[np.argmax(empty)])
@@ -284,6 +272,71 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     codes = enc.indices.to_numpy()
     out = canonical_table(log_id, fingers, None if len(fingers) == 1 else codes, t, cur, pos)
     return ReadResult(out, lines, "line", "csv", problems.lines())
+
+
+class _Parser:
+    """pyarrow's CSV reader over the file from the header on, collecting the rows with a wrong
+    field count in ``bad_rows`` (skipped).
+
+    pyarrow cannot hand such a row to the handler when it holds bytes that are not UTF-8 (it
+    fails the whole read, printing ``Exception ignored ... UnicodeDecodeError``). A bad row
+    is a bad row whatever its bytes: the read is then redone on a copy of the file with those
+    bytes replaced by U+FFFD (``repaired``), so the row is skipped like any other; a finger
+    cell holding one is refused by the caller."""
+
+    def __init__(self, path: Path, offset: int, names: list[str], include: list[str]) -> None:
+        self.path, self.offset, self.names, self.include = path, offset, names, include
+        self.bad_rows: list[tuple[int | None, str, int, int]] = []
+        self.repaired: pa.Buffer | None = None
+        self._decode_failed = False
+
+    def _on_invalid(self, row: pacsv.InvalidRow) -> str:
+        self.bad_rows.append((row.number, row.text, row.expected_columns, row.actual_columns))
+        return "skip"
+
+    def _unraisable(self, u: Any) -> None:
+        if isinstance(u.exc_value, UnicodeDecodeError):
+            self._decode_failed = True
+        else:  # pragma: no cover - not ours
+            sys.__unraisablehook__(u)
+
+    def __call__(self, col_types: dict[str, pa.DataType], threads: bool) -> pa.Table:
+        try:
+            return self._once(col_types, threads)
+        except pa.ArrowInvalid:
+            if self.repaired is not None or not self._decode_failed:
+                raise
+        with open(self.path, "rb") as f:
+            f.seek(self.offset)
+            text = f.read().decode("utf-8", errors="replace")
+        self.repaired = pa.py_buffer(text.encode("utf-8"))
+        del text
+        return self._once(col_types, threads)
+
+    def _once(self, col_types: dict[str, pa.DataType], threads: bool) -> pa.Table:
+        self.bad_rows.clear()
+        self._decode_failed = False
+        if self.repaired is not None:
+            src = pa.BufferReader(self.repaired)
+        else:
+            # A file stream from the header on: memory stays at the parsed table (a memory
+            # map would add the whole file to the resident set).
+            src = pa.OSFile(str(self.path))
+            src.seek(self.offset)
+        hook, sys.unraisablehook = sys.unraisablehook, self._unraisable
+        try:
+            return pacsv.read_csv(
+                src,
+                read_options=pacsv.ReadOptions(
+                    column_names=self.names, skip_rows=1, use_threads=threads, block_size=1 << 20
+                ),
+                parse_options=pacsv.ParseOptions(invalid_row_handler=self._on_invalid),
+                convert_options=pacsv.ConvertOptions(
+                    column_types=col_types, include_columns=self.include, strings_can_be_null=True
+                ),
+            )
+        finally:
+            sys.unraisablehook = hook
 
 
 def _to_float(
