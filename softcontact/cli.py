@@ -4,7 +4,8 @@ Each command parses its options, loads the pipeline file, calls the stage's ``ru
 function and prints its :class:`~softcontact.results.CommandResult`: the plain-text summary
 on stdout, or with ``--json`` the machine summary. Errors of the
 :class:`~softcontact.errors.SoftcontactError` family become one line on stderr and their
-exit code (2 for usage and pipeline errors); nothing else is caught here.
+exit code (2 for usage and pipeline errors); an OSError or MemoryError exits 1 with one line;
+warnings (numpy's included) are shown as one line each. Nothing else is caught here.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
+import warnings
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
@@ -19,7 +21,7 @@ from typing import Annotated, Any
 
 import typer
 
-from softcontact.errors import SoftcontactError, UsageError
+from softcontact.errors import EXIT_FAILED, SoftcontactError, UsageError
 from softcontact.results import CommandResult
 
 app = typer.Typer(
@@ -49,16 +51,34 @@ ForceOpt = Annotated[
 ]
 
 
+def _one_line_warning(message: Any, category: type, filename: str, lineno: int, *_: Any) -> None:
+    """Show a warning (numpy's included) as one softcontact line, never a source excerpt."""
+    text = " ".join(str(message).split())
+    where = f"{Path(filename).name}:{lineno}"
+    sys.stderr.write(f"softcontact: warning: {category.__name__}: {text} ({where})\n")
+
+
 def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
-    """Turn the package's errors into one stderr line and their exit code (no traceback)."""
+    """Turn the package's errors into one stderr line and their exit code (no traceback);
+    the system's refusals (an OSError: disk full, name too long, no permission) and running
+    out of memory likewise exit 1 with one line; warnings are shown as one line each."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
-        try:
-            fn(*args, **kwargs)
-        except SoftcontactError as exc:
-            typer.echo(f"softcontact: error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            try:
+                fn(*args, **kwargs)
+            except SoftcontactError as exc:
+                typer.echo(f"softcontact: error: {exc}", err=True)
+                raise typer.Exit(exc.exit_code) from None
+            except OSError as exc:
+                name = f"{exc.filename}: " if exc.filename else ""
+                typer.echo(f"softcontact: error: {name}{exc.strerror or exc}", err=True)
+                raise typer.Exit(EXIT_FAILED) from None
+            except MemoryError:
+                typer.echo("softcontact: error: out of memory", err=True)
+                raise typer.Exit(EXIT_FAILED) from None
 
     return wrapper
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from softcontact import __version__
 from softcontact.config import PipelineConfig
-from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL
+from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL, OutputError
 from softcontact.io.atomic import MANIFEST, atomic_file, check_output_dir
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult
@@ -40,7 +40,10 @@ def run_all(
 
     out = Path(out)
     check_output_dir(out, KIND)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     with atomic_file(out / MANIFEST) as tmp:
         tmp.write_text(
             json.dumps(

@@ -21,6 +21,7 @@ Output folder::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -302,8 +303,15 @@ def _write_parquet(df: pd.DataFrame, schema: pa.Schema, path: Path) -> None:
     pq.write_table(table, path)
 
 
+#: Longest trace file stem: file systems refuse names over 255 bytes.
+_MAX_TRACE_STEM = 120
+
+
 def _trace_name(log_id: str, finger: str, used: set[str]) -> str:
     base = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{log_id}__{finger}").strip("._") or "trace"
+    if len(base) > _MAX_TRACE_STEM:  # a readable prefix and a digest of the whole id
+        digest = hashlib.sha256(f"{log_id}\0{finger}".encode()).hexdigest()[:12]
+        base = f"{base[: _MAX_TRACE_STEM - 13]}-{digest}"
     name, k = f"{base}.png", 2
     while name in used:
         name, k = f"{base}-{k}.png", k + 1
