@@ -7,10 +7,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "ingest"))
 
-from ingest_helpers import closing, write_csv  # noqa: E402
-from typer.testing import CliRunner  # noqa: E402
+from ingest_helpers import closing, write_csv
+from typer.testing import CliRunner
 
-from softcontact.cli import app  # noqa: E402
+from softcontact.cli import app
 
 
 def _invoke(args):
