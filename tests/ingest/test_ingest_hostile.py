@@ -153,7 +153,7 @@ def test_non_utf8_finger_cell_refused(tmp_path, also_bad_row):
     lr = read_log(p, CFG)
     assert lr.status == "failed"
     msg = lr.fingers[0].message
-    assert ("line 102: finger cell is not UTF-8 text" if also_bad_row else "invalid UTF8") in msg
+    assert f"line {102 if also_bad_row else 101}: finger cell is not UTF-8 text" in msg
 
 
 def test_absurd_currents_and_positions_dropped(tmp_path):
@@ -210,10 +210,12 @@ def test_json_mcap_absurd_values_dropped(tmp_path):
     ]
     objs[50]["current_a"] = 1e308
     objs[60]["position_rad"] = -1e300
+    objs[70]["time_s"] = 10**400  # a JSON integer no float holds
     p = write_json_mcap(tmp_path / "j.mcap", objs)
     lr = read_log(p, CFG)
     assert lr.status == "partial"
-    assert lr.fingers[0].n_samples == 398
+    assert lr.fingers[0].n_samples == 397
+    assert "JSON field 'time_s' is an integer beyond any float" in lr.fingers[0].message
 
 
 def test_non_finite_torque_never_ok(tmp_path):

@@ -279,9 +279,10 @@ class _Parser:
     field count in ``bad_rows`` (skipped).
 
     pyarrow cannot hand such a row to the handler when it holds bytes that are not UTF-8 (it
-    fails the whole read, printing ``Exception ignored ... UnicodeDecodeError``). A bad row
-    is a bad row whatever its bytes: the read is then redone on a copy of the file with those
-    bytes replaced by U+FFFD (``repaired``), so the row is skipped like any other; a finger
+    fails the whole read, printing ``Exception ignored ... UnicodeDecodeError``), nor convert
+    a cell holding them. A bad row is a bad row whatever its bytes: the read is then redone
+    on a copy of the file with those bytes replaced by U+FFFD (``repaired``), so the row is
+    skipped like any other and a number cell holding one is named as not a number; a finger
     cell holding one is refused by the caller."""
 
     def __init__(self, path: Path, offset: int, names: list[str], include: list[str]) -> None:
@@ -303,8 +304,9 @@ class _Parser:
     def __call__(self, col_types: dict[str, pa.DataType], threads: bool) -> pa.Table:
         try:
             return self._once(col_types, threads)
-        except pa.ArrowInvalid:
-            if self.repaired is not None or not self._decode_failed:
+        except pa.ArrowInvalid as exc:
+            not_utf8 = self._decode_failed or "invalid UTF8" in str(exc)
+            if self.repaired is not None or not not_utf8:
                 raise
         with open(self.path, "rb") as f:
             f.seek(self.offset)

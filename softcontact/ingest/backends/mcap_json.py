@@ -64,6 +64,8 @@ def _check(obj: Any) -> str | None:
         v = obj[key]
         if isinstance(v, bool) or not isinstance(v, int | float):
             return f"JSON field {key!r} is not a number"
+        if isinstance(v, int) and not -1e308 < v < 1e308:  # no float64 holds it
+            return f"JSON field {key!r} is an integer beyond any float"
     return None
 
 
