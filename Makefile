@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test demo bench lint clean
+.PHONY: install test fuzz demo bench lint clean
 
 install: $(STAMP)
 
@@ -16,6 +16,12 @@ $(STAMP): pyproject.toml
 
 test: install
 	$(BIN)/python -m pytest -q
+
+# Mutation fuzzing of ingest (issue 11): 600 mutants per format (CSV, ROS 2 MCAP, JSON MCAP);
+# prints the counts of tracebacks, warnings, bad exit codes, hangs and silent changes.
+FUZZ_N ?= 600
+fuzz: install
+	$(BIN)/python tests/fuzz/fuzz_run.py --n $(FUZZ_N)
 
 demo: install
 	$(BIN)/softcontact run sample_logs --labels sample_logs/labels.csv --out demo_out --force
