@@ -17,9 +17,9 @@ $(STAMP): pyproject.toml
 test: install
 	$(BIN)/python -m pytest -q
 
-# Mutation fuzzing of ingest (issue 11): 600 mutants per format (CSV, ROS 2 MCAP, JSON MCAP);
+# Mutation fuzzing of ingest (issue 11): 1000 mutants per format (CSV, ROS 2 MCAP, JSON MCAP);
 # prints the counts of tracebacks, warnings, bad exit codes, hangs and silent changes.
-FUZZ_N ?= 600
+FUZZ_N ?= 1000
 fuzz: install
 	$(BIN)/python tests/fuzz/fuzz_run.py --n $(FUZZ_N)
 

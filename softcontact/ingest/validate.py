@@ -49,6 +49,35 @@ class CleanSamples:
     problems: tuple[str, ...]
 
 
+def _usable_rows(
+    cols: tuple[np.ndarray, ...],
+    limits: tuple[float, ...],
+    where: Callable[[], np.ndarray],
+    unit: str,
+) -> tuple[np.ndarray, list[str]]:
+    """Rows whose time, current and position are finite and within their physical limits,
+    and one phrase per kind of dropped value (naming its first row and the count)."""
+    finite = [np.isfinite(a) for a in cols]
+    with np.errstate(invalid="ignore"):
+        plausible = [np.abs(a) <= lim for a, lim in zip(cols, limits, strict=True)]
+    good = np.logical_and.reduce([*finite, *plausible])
+    problems: list[str] = []
+    if good.all():
+        return good, problems
+    names, units = ("time", "current", "position"), ("s", "A", "rad")
+    for name, ok, fine, lim, u in zip(names, finite, plausible, limits, units, strict=True):
+        for bad, what in (
+            (~ok, "is empty, NaN or inf"),
+            (ok & ~fine, f"is beyond any physical range (|{name}| > {lim:g} {u})"),
+        ):
+            if bad.any():
+                k = int(bad.sum())
+                first = int(where()[np.argmax(bad)])
+                tail = f" ({k} {unit}s)" if k > 1 else ""
+                problems.append(f"{unit} {first}: {name} {what}; dropped{tail}")
+    return good, problems
+
+
 def validate_finger(
     t_s: np.ndarray,
     current_a: np.ndarray,
@@ -98,25 +127,9 @@ def validate_finger(
             cache.append(np.asarray(source_index() if callable(source_index) else source_index))
         return cache[0] if mask_or_none is None else cache[0][mask_or_none]
 
-    problems: list[str] = []
-    finite = [np.isfinite(a) for a in (t, cur, pos)]
     limits = (MAX_ABS_TIME_S, max_abs_current_a, MAX_ABS_POSITION_RAD)
-    with np.errstate(invalid="ignore"):
-        plausible = [np.abs(a) <= lim for a, lim in zip((t, cur, pos), limits, strict=True)]
-    good = finite[0] & finite[1] & finite[2] & plausible[0] & plausible[1] & plausible[2]
+    good, problems = _usable_rows((t, cur, pos), limits, where, unit)
     if not good.all():
-        names = ("time", "current", "position")
-        units = ("s", "A", "rad")
-        for name, ok, fine, lim, u in zip(names, finite, plausible, limits, units, strict=True):
-            for bad, what in (
-                (~ok, "is empty, NaN or inf"),
-                (ok & ~fine, f"is beyond any physical range (|{name}| > {lim:g} {u})"),
-            ):
-                if bad.any():
-                    k = int(bad.sum())
-                    first = int(where()[np.argmax(bad)])
-                    tail = f" ({k} {unit}s)" if k > 1 else ""
-                    problems.append(f"{unit} {first}: {name} {what}; dropped{tail}")
         t, cur, pos = t[good], cur[good], pos[good]
         cache[0] = where(good)
     n = len(t)

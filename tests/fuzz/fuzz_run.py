@@ -14,7 +14,7 @@ A mutant fails the oracle when:
   digit is a changed measurement, but a row that is not three clean numbers, or a number
   read as another, must never give ``ok``.
 
-``python tests/fuzz/fuzz_run.py --n 600`` (``make fuzz``) prints the counts per format and
+``python tests/fuzz/fuzz_run.py --n 1000`` (``make fuzz``) prints the counts per format and
 exits 1 when any mutant failed.
 """
 
@@ -152,7 +152,7 @@ def fuzz(fmt: str, n: int, base_seed: int = 0) -> tuple[Counter, list[tuple[int,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=600, help="mutants per format")
+    ap.add_argument("--n", type=int, default=1000, help="mutants per format")
     ap.add_argument("--seed", type=int, default=0, help="first mutation seed")
     ap.add_argument("--formats", nargs="*", default=list(FORMATS))
     args = ap.parse_args(argv)
