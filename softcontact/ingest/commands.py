@@ -2,7 +2,8 @@
 
 Inputs are files and folders; folders are searched recursively for ``*.csv`` and ``*.mcap``
 (case-insensitive; hidden files and folders skipped; sorted). A file given by name is read
-whatever its extension (MCAP by its magic, anything else as CSV). ``log_id`` is the file
+whatever its extension (MCAP by its magic, anything else as CSV). Only regular files are
+read: FIFOs, sockets and devices are listed (``not_read``) and skipped, never opened. ``log_id`` is the file
 name without its extension; a second file with the same ``log_id`` fails, naming the first.
 
 Outputs (schemas in :mod:`softcontact.schema`):
@@ -385,6 +386,7 @@ def _ingest_one(
                 write_statistics=["t_s"],
             )
         except OSError as exc:  # e.g. a log_id too long for a folder name
+            shutil.rmtree(dest.parent, ignore_errors=True)  # nothing half-written is kept
             msg = f"{path}: cannot write its samples ({exc.strerror or exc}); log not ingested"
             return [_bare_row(log_id, source, sha, digest, msg)], False
         del whole
