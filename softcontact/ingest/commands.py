@@ -3,8 +3,9 @@
 Inputs are files and folders; folders are searched recursively for ``*.csv`` and ``*.mcap``
 (case-insensitive; hidden files and folders skipped; sorted). A file given by name is read
 whatever its extension (MCAP by its magic, anything else as CSV). Only regular files are
-read: FIFOs, sockets and devices are listed (``not_read``) and skipped, never opened. ``log_id`` is the file
-name without its extension; a second file with the same ``log_id`` fails, naming the first.
+read: FIFOs, sockets and devices are listed (``not_read``) and skipped, never opened.
+``log_id`` is the file name without its extension; a second file with the same ``log_id``
+fails, naming the first.
 
 Outputs (schemas in :mod:`softcontact.schema`):
 
