@@ -135,3 +135,30 @@ def test_zero_chunk_skipped_without_python_loop(tmp_path: Path) -> None:
     assert r["cpu_s"] < 5, r
     # The honest 180 MiB chunk: within 2× the chunk plus 300 MB.
     assert r["peak_mb"] - r["base_mb"] < 2 * 180 + 300, r
+
+
+def test_top_level_padding_skipped_in_bulk(tmp_path: Path) -> None:
+    """90 MB of zero bytes between records (empty records of opcode 0) at the top level of the
+    file: skipped in blocks (mcap's StreamReader took a Python step per 9 bytes, ~20 s)."""
+    p = tmp_path / "padded.mcap"
+    p.write_bytes(splice_before_data_end(_good(tmp_path), bytes(9 * 10_000_000)))
+    r = _read_in_subprocess(p)
+    assert r["status"] == "ok", r
+    assert r["n"] == 600
+    assert r["cpu_s"] < 3, r
+
+
+def test_record_longer_than_file_is_truncation(tmp_path: Path) -> None:
+    """A record claiming more bytes than the file has is read as a truncated file, without
+    allocating what it claims."""
+    data = bytearray(_good(tmp_path))
+    bomb = chunk_record(b"", compression="", uncompressed_size=0)
+    data = bytearray(splice_before_data_end(bytes(data), bomb))
+    at = bytes(data).rindex(bomb)
+    data[at + 1 : at + 9] = (2**62).to_bytes(8, "little")
+    p = tmp_path / "long.mcap"
+    p.write_bytes(bytes(data))
+    r = _read_in_subprocess(p)
+    assert r["status"] == "partial", r
+    assert "file ends mid-record" in r["messages"][0]
+    assert r["peak_mb"] - r["base_mb"] < 100, r

@@ -1,9 +1,11 @@
 """MCAP record streaming shared by the MCAP backends: chunks in, batches of messages out.
 
-The file is read front to back with mcap's :class:`~mcap.stream_reader.StreamReader`
-(``emit_chunks=True``), so it works with or without a summary section, chunked or not, and on
-a truncated file up to the point where it breaks. Memory stays bounded: one decompressed chunk
-at a time, never a Python object per message.
+The file is read front to back (:func:`_records`, which yields mcap's own record objects as
+its ``StreamReader`` does, checking the data section CRC), so it works with or without a
+summary section, chunked or not, and on a truncated file up to the point where it breaks.
+Memory and time stay bounded: one decompressed chunk at a time, never more than its declared
+size nor ``ingest.max_chunk_bytes`` (zstd and lz4 alike), never a Python object per message,
+no record allowed more bytes than the file has, runs of padding skipped in bulk.
 
 Each chunk is decompressed (zstd, lz4 or none), checked against its declared size and its
 CRC-32 (``uncompressed_crc``; a chunk failing it is skipped whole, so corrupted bytes never
@@ -342,6 +344,98 @@ def _emit_run(
             )
 
 
+#: The top-level records :func:`stream_batches` uses; every other record is skipped unread.
+_TOP_LEVEL = {3: "Schema", 4: "Channel", 5: "Message", 6: "Chunk", 0x0F: "DataEnd", 2: "Footer"}
+#: Bytes looked at, at once, when skipping a run of empty records (padding).
+_PADDING_BLOCK = 1 << 20
+
+
+class _CrcFile:
+    """Reads a file front to back, keeping the CRC-32 of every byte read (the data section
+    CRC of DataEnd covers the file from its magic to the DataEnd record)."""
+
+    def __init__(self, f, size: int) -> None:
+        self.f, self.size, self.pos, self.crc = f, size, 0, 0
+
+    def read(self, n: int) -> bytes:
+        from mcap.exceptions import EndOfFile
+
+        if n > self.size - self.pos:  # never allocate past the end of the file
+            raise EndOfFile("file ends mid-record")
+        data = self.f.read(n)
+        if len(data) < n:  # pragma: no cover - the file shrank while being read
+            raise EndOfFile("file ends mid-record")
+        self.crc = zlib.crc32(data, self.crc)
+        self.pos += n
+        return data
+
+    def skip(self, n: int) -> None:
+        """Skip ``n`` bytes (an attachment, an index), reading them in blocks for the CRC."""
+        from mcap.exceptions import EndOfFile
+
+        if n > self.size - self.pos:
+            raise EndOfFile("file ends mid-record")
+        while n > 0:
+            n -= len(self.read(min(n, _PADDING_BLOCK)))
+
+    def skip_padding(self, head: bytes) -> None:
+        """After an empty record ``head`` (9 bytes), skip the run of identical empty records
+        that follows it in blocks, with numpy: a megabyte of zero bytes costs no Python loop
+        per record."""
+        pattern = np.frombuffer(head, np.uint8)
+        while self.pos < self.size:
+            block = self.f.read(min(_PADDING_BLOCK, self.size - self.pos) // 9 * 9)
+            if not block:
+                return
+            rows = np.frombuffer(block, np.uint8).reshape(-1, 9)
+            same = (rows == pattern).all(axis=1)
+            k = len(same) if same.all() else int(np.argmin(same))
+            self.crc = zlib.crc32(block[: 9 * k], self.crc)
+            self.pos += 9 * k
+            if k < len(same):
+                self.f.seek(self.pos)
+                return
+
+
+def _records(f, size: int):
+    """The top-level records of an MCAP file (after its magic), as mcap's record objects:
+    Schema, Channel, Message, Chunk (compressed, unparsed), DataEnd (its CRC checked) and
+    Footer; anything else is skipped unread, runs of padding in bulk. Damage raises mcap's
+    exceptions (EndOfFile, CRCValidationError with the DataEnd record), as its
+    StreamReader does, but no record may claim more bytes than the file has."""
+    import io
+
+    from mcap import records as mcap_records
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import InvalidMagic
+    from mcap.stream_reader import CRCValidationError
+
+    src = _CrcFile(f, size)
+    src.read(8)
+    while True:
+        crc_before = src.crc
+        head = src.read(9)
+        op = head[0]
+        (length,) = struct.unpack_from("<Q", head, 1)
+        if op not in _TOP_LEVEL:
+            if length == 0:
+                src.skip_padding(head)
+            else:
+                src.skip(length)
+            continue
+        body = ReadDataStream(io.BytesIO(src.read(length)))
+        cls = getattr(mcap_records, _TOP_LEVEL[op])
+        rec = cls.read(body, length) if op == _OP_MESSAGE else cls.read(body)
+        if op == 0x0F and rec.data_section_crc not in (0, crc_before):
+            raise CRCValidationError(expected=rec.data_section_crc, actual=crc_before, record=rec)
+        yield rec
+        if op == 2:
+            magic = src.read(8)
+            if magic != MCAP_MAGIC:  # pragma: no cover - rare: damage after the footer
+                raise InvalidMagic(magic)
+            return
+
+
 def stream_batches(
     path: Path,
     select: Callable[[ChannelInfo], bool],
@@ -379,7 +473,7 @@ def stream_batches(
     """
     from mcap.exceptions import McapError
     from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-    from mcap.stream_reader import CRCValidationError, StreamReader
+    from mcap.stream_reader import CRCValidationError
 
     state = _State(select)
     if stats is not None:
@@ -393,14 +487,7 @@ def stream_batches(
         if f.read(8) != MCAP_MAGIC:
             raise ReaderError(f"{path}: not an MCAP file (bad magic)")
         f.seek(0)
-        # No record is longer than the file: a corrupt length never allocates more.
-        reader = StreamReader(
-            f,
-            emit_chunks=True,
-            validate_crcs=True,
-            record_size_limit=os.fstat(f.fileno()).st_size,
-        )
-        records = reader.records
+        records = _records(f, os.fstat(f.fileno()).st_size)
         loose = bytearray()
         loose_count = 0
         saw_footer = False
