@@ -58,8 +58,8 @@ def _usable_rows(
     """Rows whose time, current and position are finite and within their physical limits,
     and one phrase per kind of dropped value (naming its first row and the count)."""
     finite = [np.isfinite(a) for a in cols]
-    with np.errstate(invalid="ignore"):
-        plausible = [np.abs(a) <= lim for a, lim in zip(cols, limits, strict=True)]
+    # Two comparisons, not |a|: no float temporary the size of the column (NaN: False).
+    plausible = [(a <= lim) & (a >= -lim) for a, lim in zip(cols, limits, strict=True)]
     good = np.logical_and.reduce([*finite, *plausible])
     problems: list[str] = []
     if good.all():

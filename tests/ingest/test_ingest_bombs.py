@@ -9,6 +9,7 @@ import json
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import lz4.frame
@@ -162,3 +163,21 @@ def test_record_longer_than_file_is_truncation(tmp_path: Path) -> None:
     assert r["status"] == "partial", r
     assert "file ends mid-record" in r["messages"][0]
     assert r["peak_mb"] - r["base_mb"] < 100, r
+
+
+def test_footer_pointing_at_padding_not_walked(tmp_path: Path) -> None:
+    """A footer whose summary_start points at 90 MB of padding: choosing the backend (which
+    reads the summary with mcap's reader, a record at a time) stays fast."""
+    good = _good(tmp_path)
+    pad = bytes(9 * 10_000_000)
+    data = bytearray(splice_before_data_end(good, pad))
+    at = bytes(data).index(pad[:1024])
+    footer = len(data) - 8 - 29
+    assert data[footer] == 0x02
+    data[footer + 9 : footer + 17] = at.to_bytes(8, "little")
+    p = tmp_path / "summary.mcap"
+    p.write_bytes(bytes(data))
+    t0 = time.perf_counter()
+    r = _read_in_subprocess(p)
+    assert r["n"] == 600
+    assert time.perf_counter() - t0 < 15

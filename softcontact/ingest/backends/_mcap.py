@@ -606,6 +606,25 @@ def stream_batches(
     return stats
 
 
+#: A summary section larger than this is not read for sniffing (mcap's reader walks it a
+#: record at a time; a hostile footer may point it at a gigabyte of padding).
+_MAX_SUMMARY_BYTES = 64 << 20
+
+
+def _small_summary(f) -> bool:
+    """Whether the footer of an MCAP file points to a summary section of sane size."""
+    size = os.fstat(f.fileno()).st_size
+    if size < 8 + 29 + 8:
+        return False
+    f.seek(size - 8 - 29)
+    footer = f.read(29)
+    f.seek(0)
+    if footer[0] != 0x02:
+        return False
+    (start,) = struct.unpack_from("<Q", footer, 9)
+    return 0 < start <= size and size - start <= _MAX_SUMMARY_BYTES
+
+
 def scan_channels(path: Path, *, max_chunks: int = 4) -> list[ChannelInfo]:
     """The channels of an MCAP file, for choosing a backend: from the summary section when
     there is one, else from the records before the first ``max_chunks`` chunks' end (channels
@@ -614,7 +633,7 @@ def scan_channels(path: Path, *, max_chunks: int = 4) -> list[ChannelInfo]:
         from mcap.reader import SeekingReader
 
         with open(path, "rb") as f:
-            summary = SeekingReader(f).get_summary()
+            summary = SeekingReader(f).get_summary() if _small_summary(f) else None
         if summary is not None and summary.channels:
             out = []
             for ch in summary.channels.values():
