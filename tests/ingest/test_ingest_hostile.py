@@ -282,3 +282,17 @@ def test_backend_for_refuses_directory(tmp_path):
 
     with pytest.raises(ReaderError, match=r"cannot open|a folder"):
         backend_for(tmp_path)
+
+
+@pytest.mark.parametrize("block", [7, 64, 1 << 22])
+def test_utf8_repair_by_blocks_equals_whole(tmp_path, block):
+    """The repaired copy of a CSV file is built a block of lines at a time; it equals the
+    whole file decoded with replacement."""
+    from softcontact.ingest.backends.csv_ import _utf8_repaired
+
+    rng = np.random.default_rng(3)
+    alphabet = np.frombuffer(b"ab,\n\xff\xc3\xa9\xe2\x82", np.uint8)
+    data = rng.choice(alphabet, 20_000).tobytes()
+    p = tmp_path / "u.bin"
+    p.write_bytes(data)
+    assert bytes(_utf8_repaired(p, 5, block)) == data[5:].decode("utf-8", "replace").encode()

@@ -274,6 +274,24 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     return ReadResult(out, lines, "line", "csv", problems.lines())
 
 
+def _utf8_repaired(path: Path, offset: int, block: int = 1 << 22) -> bytearray:
+    """The file from ``offset`` on, bytes that are not UTF-8 replaced by U+FFFD; converted a
+    block of whole lines at a time (a newline is never inside a UTF-8 sequence), so memory
+    stays at about the size of the file."""
+    out = bytearray()
+    tail = b""
+    with open(path, "rb") as f:
+        f.seek(offset)
+        while chunk := f.read(block):
+            data = tail + chunk
+            cut = data.rfind(b"\n") + 1
+            tail = data[cut:] if cut else data
+            if cut:
+                out += data[:cut].decode("utf-8", errors="replace").encode("utf-8")
+    out += tail.decode("utf-8", errors="replace").encode("utf-8")
+    return out
+
+
 class _Parser:
     """pyarrow's CSV reader over the file from the header on, collecting the rows with a wrong
     field count in ``bad_rows`` (skipped).
@@ -308,11 +326,7 @@ class _Parser:
             not_utf8 = self._decode_failed or "invalid UTF8" in str(exc)
             if self.repaired is not None or not not_utf8:
                 raise
-        with open(self.path, "rb") as f:
-            f.seek(self.offset)
-            text = f.read().decode("utf-8", errors="replace")
-        self.repaired = pa.py_buffer(text.encode("utf-8"))
-        del text
+        self.repaired = pa.py_buffer(_utf8_repaired(self.path, self.offset))
         return self._once(col_types, threads)
 
     def _once(self, col_types: dict[str, pa.DataType], threads: bool) -> pa.Table:
