@@ -4,9 +4,10 @@ Each command parses its options, loads the pipeline file, calls the stage's ``ru
 function and prints its :class:`~softcontact.results.CommandResult`: the plain-text summary
 on stdout, or with ``--json`` the machine summary. Errors of the
 :class:`~softcontact.errors.SoftcontactError` family become one line on stderr and their
-exit code (2 for usage and pipeline errors). SIGINT and SIGTERM unwind the command (its
-staging is removed, nothing half-done is published) and exit 130 / 143 with one line saying
-what of the run was published. Nothing else is caught here.
+exit code (2 for usage and pipeline errors); an OSError or MemoryError exits 1 with one line;
+warnings (numpy's included) are shown as one line each. SIGINT and SIGTERM unwind the
+command (its staging is removed, nothing half-done is published) and exit 130 / 143 with one
+line saying what of the run was published. Nothing else is caught here.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import functools
 import json
 import signal
 import sys
+import warnings
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
@@ -23,6 +25,7 @@ from typing import Annotated, Any
 import typer
 
 from softcontact.errors import (
+    EXIT_FAILED,
     Interrupted,
     SoftcontactError,
     UsageError,
@@ -71,23 +74,41 @@ def _interrupted_line() -> str:
     return f"interrupted: published {', '.join(str(p) for p in done)}; nothing else of this run was"
 
 
+def _one_line_warning(message: Any, category: type, filename: str, lineno: int, *_: Any) -> None:
+    """Show a warning (numpy's included) as one softcontact line, never a source excerpt."""
+    text = " ".join(str(message).split())
+    where = f"{Path(filename).name}:{lineno}"
+    sys.stderr.write(f"softcontact: warning: {category.__name__}: {text} ({where})\n")
+
+
 def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
-    """Turn the package's errors into one stderr line and their exit code (no traceback)."""
+    """Turn the package's errors into one stderr line and their exit code (no traceback);
+    the system's refusals (an OSError: disk full, name too long, no permission) and running
+    out of memory likewise exit 1 with one line; warnings are shown as one line each."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
-        try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
             try:
-                fn(*args, **kwargs)
-            finally:
-                check_interrupted()
-        except SoftcontactError as exc:
-            typer.echo(f"softcontact: error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
-        except (Interrupted, KeyboardInterrupt) as exc:
-            typer.echo(f"softcontact: {_interrupted_line()}", err=True)
-            code = exc.exit_code if isinstance(exc, Interrupted) else 128 + signal.SIGINT
-            raise typer.Exit(code) from None
+                try:
+                    fn(*args, **kwargs)
+                finally:
+                    check_interrupted()
+            except SoftcontactError as exc:
+                typer.echo(f"softcontact: error: {exc}", err=True)
+                raise typer.Exit(exc.exit_code) from None
+            except (Interrupted, KeyboardInterrupt) as exc:
+                typer.echo(f"softcontact: {_interrupted_line()}", err=True)
+                code = exc.exit_code if isinstance(exc, Interrupted) else 128 + signal.SIGINT
+                raise typer.Exit(code) from None
+            except OSError as exc:
+                name = f"{exc.filename}: " if exc.filename else ""
+                typer.echo(f"softcontact: error: {name}{exc.strerror or exc}", err=True)
+                raise typer.Exit(EXIT_FAILED) from None
+            except MemoryError:
+                typer.echo("softcontact: error: out of memory", err=True)
+                raise typer.Exit(EXIT_FAILED) from None
 
     return wrapper
 

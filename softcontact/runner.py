@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from softcontact.config import PipelineConfig
-from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL
+from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL, OutputError
 from softcontact.io.stagefolder import check_ours, clean_stale, folder_lock, write_manifest
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult
@@ -38,7 +38,10 @@ def run_all(
     with folder_lock(out, wait=wait):
         check_ours(out, STAGE)
         clean_stale(out.parent)
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
         inputs = [str(p) for p in paths] + ([str(labels)] if labels else [])
         write_manifest(out, stage=STAGE, cfg=cfg, inputs=inputs)
         return _stages(paths, cfg, out, labels, force, max_traces, progress)

@@ -2,8 +2,10 @@
 
 Inputs are files and folders; folders are searched recursively for ``*.csv`` and ``*.mcap``
 (case-insensitive; hidden files and folders skipped; sorted). A file given by name is read
-whatever its extension (MCAP by its magic, anything else as CSV). ``log_id`` is the file
-name without its extension; a second file with the same ``log_id`` fails, naming the first.
+whatever its extension (MCAP by its magic, anything else as CSV). Only regular files are
+read: FIFOs, sockets and devices are listed (``not_read``) and skipped, never opened.
+``log_id`` is the file name without its extension; a second file with the same ``log_id``
+fails, naming the first.
 
 Outputs (schemas in :mod:`softcontact.schema`):
 
@@ -42,6 +44,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from softcontact.errors import UsageError
+from softcontact.ingest.backends import special_kind
 from softcontact.ingest.settings import ingest_settings, settings_digest
 from softcontact.io.stagefolder import (
     check_ours,
@@ -59,7 +62,7 @@ if TYPE_CHECKING:
     from softcontact.ingest import LogRead
     from softcontact.progress import Progress
 
-__all__ = ["STAGE", "discover_logs", "run_ingest", "sha256_file"]
+__all__ = ["STAGE", "discover_logs", "run_ingest", "scan_logs", "sha256_file"]
 
 STAGE = "ingest"
 
@@ -72,8 +75,16 @@ _NOT_LOGS = frozenset({"labels.csv", "truth.csv"})
 
 
 def discover_logs(paths: list[Path]) -> list[Path]:
+    """The log files named by ``paths`` (see :func:`scan_logs`, whose skipped entries are
+    dropped here)."""
+    return scan_logs(paths)[0]
+
+
+def scan_logs(paths: list[Path]) -> tuple[list[Path], list[str]]:
     """The log files named by ``paths`` (files as given, folders searched recursively;
-    a folder scan skips ``labels.csv`` and ``truth.csv``).
+    a folder scan skips ``labels.csv`` and ``truth.csv``), and one message per entry skipped
+    because it is not a regular file (a FIFO, socket or device is never opened). An entry
+    that cannot be followed (a symlink loop, a dangling link) is kept: it fails alone.
 
     Raises
     ------
@@ -81,6 +92,7 @@ def discover_logs(paths: list[Path]) -> list[Path]:
         A path does not exist, or no log file was found.
     """
     found: list[Path] = []
+    skipped: list[str] = []
     seen: set[Path] = set()
     for p in paths:
         p = Path(p)
@@ -101,14 +113,25 @@ def discover_logs(paths: list[Path]) -> list[Path]:
         else:
             items = [p]
         for item in items:
-            key = item.resolve()
+            try:
+                kind = special_kind(os.stat(item).st_mode)
+            except OSError:
+                kind = ""  # a loop or dangling link: read_log names the fault
+            if kind:
+                skipped.append(f"{item}: {kind}, not a regular file; skipped")
+                continue
+            try:
+                key = item.resolve()
+            except (OSError, RuntimeError):  # symlink loop
+                key = item.absolute()
             if key not in seen:
                 seen.add(key)
                 found.append(item)
     if not found:
         shown = ", ".join(str(p) for p in paths[:3])
-        raise UsageError(f"no *.csv or *.mcap log files found in {shown}")
-    return found
+        extra = f" ({skipped[0]})" if skipped else ""
+        raise UsageError(f"no *.csv or *.mcap log files found in {shown}{extra}")
+    return found, skipped
 
 
 def sha256_file(path: Path) -> str:
@@ -227,7 +250,9 @@ def run_ingest(
     if not paths:
         raise UsageError("no log files or folders given")
     out = Path(out)
-    logs = discover_logs(list(paths))
+    logs, not_files = scan_logs(list(paths))
+    for line in not_files:
+        warn(line)
     _check_inputs(out, list(paths))
     digest = cfg.digest or hashlib.sha256(repr(cfg).encode()).hexdigest()
     settings = ingest_settings(cfg)
@@ -258,8 +283,10 @@ def run_ingest(
         "counts": counts,
         "samples": sum(e["samples"] for e in entries),
         "logs": entries,
+        "not_read": not_files,
     }
-    return CommandResult(code, summary, _text(entries, counts, out))
+    listed = [f"not read: {line}" for line in not_files]
+    return CommandResult(code, summary, "\n".join([_text(entries, counts, out), *listed]))
 
 
 def _ingest_all(
@@ -362,16 +389,21 @@ def _ingest_one(
     tables = [f.samples for f in lr.fingers if f.samples is not None]
     if tables:
         dest = samples_dir / part
-        dest.parent.mkdir(parents=True)
         whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
-        # Dictionary encoding only pays for the ids and the direction; column
-        # statistics only for time (nothing filters on the others). Both halve write time.
-        pq.write_table(
-            whole,
-            dest,
-            use_dictionary=["log_id", "finger", "direction"],
-            write_statistics=["t_s"],
-        )
+        try:
+            dest.parent.mkdir(parents=True)
+            # Dictionary encoding only pays for the ids and the direction; column
+            # statistics only for time (nothing filters on the others). Both halve write time.
+            pq.write_table(
+                whole,
+                dest,
+                use_dictionary=["log_id", "finger", "direction"],
+                write_statistics=["t_s"],
+            )
+        except OSError as exc:  # e.g. a log_id too long for a folder name
+            shutil.rmtree(dest.parent, ignore_errors=True)  # nothing half-written is kept
+            msg = f"{path}: cannot write its samples ({exc.strerror or exc}); log not ingested"
+            return [_bare_row(log_id, source, sha, digest, msg)], False
         del whole
     del tables
     return _rows_for(lr, source, sha, digest), False

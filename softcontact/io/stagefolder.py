@@ -228,6 +228,20 @@ def _open_locked(path: Path) -> tuple[int | None, int | None]:
         os.close(fd)  # the holder removed it while we opened it: take the new one
 
 
+def _make_parent(out: Path, parent: Path) -> None:
+    """Create the folder that will hold ``out`` (and its lock), or say why it cannot be."""
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        blocker = next((a for a in (parent, *parent.parents) if a.exists()), None)
+        why = (
+            f"{blocker} is not a folder"
+            if blocker is not None and not blocker.is_dir()
+            else exc.strerror or str(exc)
+        )
+        raise OutputError(f"{out}: cannot create the output folder ({why})") from None
+
+
 @contextlib.contextmanager
 def folder_lock(
     out: Path, *, wait: bool = False, notify: Callable[[str], None] | None = None
@@ -243,8 +257,8 @@ def folder_lock(
     notify = notify or warn_stderr
     path = _lock_path(out)
     told, tries = False, 0
+    _make_parent(out, path.parent)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         while True:
             fd, holder = _open_locked(path)
             if fd is not None:

@@ -1,9 +1,11 @@
 """MCAP record streaming shared by the MCAP backends: chunks in, batches of messages out.
 
-The file is read front to back with mcap's :class:`~mcap.stream_reader.StreamReader`
-(``emit_chunks=True``), so it works with or without a summary section, chunked or not, and on
-a truncated file up to the point where it breaks. Memory stays bounded: one decompressed chunk
-at a time, never a Python object per message.
+The file is read front to back (:func:`_records`, which yields mcap's own record objects as
+its ``StreamReader`` does, checking the data section CRC), so it works with or without a
+summary section, chunked or not, and on a truncated file up to the point where it breaks.
+Memory and time stay bounded: one decompressed chunk at a time, never more than its declared
+size nor ``ingest.max_chunk_bytes`` (zstd and lz4 alike), never a Python object per message,
+no record allowed more bytes than the file has, runs of padding skipped in bulk.
 
 Each chunk is decompressed (zstd, lz4 or none), checked against its declared size and its
 CRC-32 (``uncompressed_crc``; a chunk failing it is skipped whole, so corrupted bytes never
@@ -20,6 +22,7 @@ mcap's own exceptions: what was read before the damage is kept (status ``partial
 from __future__ import annotations
 
 import contextlib
+import os
 import struct
 import zlib
 from collections.abc import Callable
@@ -28,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from softcontact.config import IngestConfig
 from softcontact.errors import ReaderError
 from softcontact.ingest.backends import MCAP_MAGIC, Problems
 
@@ -41,8 +45,6 @@ __all__ = [
 ]
 
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 3, 4, 5, 6
-#: Refuse a chunk declaring more than this many uncompressed bytes (a corrupt size field).
-_MAX_CHUNK_BYTES = 2**31
 #: Unchunked messages are decoded in batches of about this many bytes.
 _LOOSE_BATCH_BYTES = 1 << 22
 
@@ -142,27 +144,59 @@ class _State:
         self.selected[cid] = bool(self.select(info))
 
 
+class _ChunkTooLargeError(ValueError):
+    """A chunk inflates (or says it inflates) beyond what may be inflated."""
+
+
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """Inflate a chunk's records, never producing more than ``size + 1`` bytes.
+
+    ``size`` is the chunk's declared ``uncompressed_size`` (already within
+    ``ingest.max_chunk_bytes``). A frame header declaring more, or output going past it,
+    raises :class:`_ChunkTooLargeError` after at most ``size + 1`` bytes were produced: a
+    small file inflating to gigabytes costs no more memory or time than an honest chunk."""
     if compression == "":
         return data
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
+        declared = zstandard.frame_content_size(data)
+        if declared > size:  # -1: the frame does not say
+            raise _ChunkTooLargeError(f"its zstd frame declares {declared} bytes")
+        parts, got = [], 0
+        with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as r:
+            while got <= size:
+                part = r.read(size + 1 - got)
+                if not part:
+                    break
+                parts.append(part)
+                got += len(part)
+        out = parts[0] if len(parts) == 1 else b"".join(parts)
+    elif compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(data)
-    raise ValueError(f"unknown chunk compression {compression!r}")
+        declared = lz4.frame.get_frame_info(data).get("content_size") or 0
+        if declared > size:  # 0: the frame does not say
+            raise _ChunkTooLargeError(f"its lz4 frame declares {declared} bytes")
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    else:
+        raise ValueError(f"unknown chunk compression {compression!r}")
+    if len(out) > size:
+        raise _ChunkTooLargeError("it inflates to more")
+    return out
 
 
-def _run_length(buf: bytes, pos: int, end: int, stride: int, length: int) -> int:
-    """How many message records of this same length follow each other from ``pos`` (≥ 1).
+def _run_length(
+    buf: bytes, pos: int, end: int, stride: int, length: int, op: int = _OP_MESSAGE
+) -> int:
+    """How many records of opcode ``op`` and this same length follow each other from ``pos``
+    (≥ 1).
 
     Checked in growing windows (16, 128, 1024, ... records), so that a chunk of records of
-    varying lengths costs O(records), not O(records²)."""
+    varying lengths costs O(records), not O(records²), and a run of padding (zero bytes are
+    empty records of opcode 0) is skipped without a Python step per record."""
     n_fit = (end - pos) // stride
-    if n_fit < 2 or buf[pos + stride] != _OP_MESSAGE:
+    if n_fit < 2 or buf[pos + stride] != op:
         return 1
     if struct.unpack_from("<Q", buf, pos + stride + 1)[0] != length:
         return 1
@@ -172,7 +206,7 @@ def _run_length(buf: bytes, pos: int, end: int, stride: int, length: int) -> int
         at = pos + k * stride
         ops = np.ndarray((m,), np.uint8, buffer=buf, offset=at, strides=(stride,))
         lens = np.ndarray((m,), "<u8", buffer=buf, offset=at + 1, strides=(stride,))
-        ok = (ops == _OP_MESSAGE) & (lens == length)
+        ok = (ops == op) & (lens == length)
         if not ok.all():
             return k + int(np.argmin(ok))
         k += m
@@ -235,6 +269,9 @@ def _walk(
         elif op == _OP_CHANNEL:
             _flush_loose(loose, state, emit, verified)
             state.add_channel(*_channel_from(buf, pos + 9, rec_end))
+        else:  # a record skipped here (padding, unknown opcode): skip its whole run at once
+            pos += _run_length(buf, pos, end, 9 + length, length, op) * (9 + length)
+            continue
         pos = rec_end
     _flush_loose(loose, state, emit, verified)
 
@@ -307,6 +344,98 @@ def _emit_run(
             )
 
 
+#: The top-level records :func:`stream_batches` uses; every other record is skipped unread.
+_TOP_LEVEL = {3: "Schema", 4: "Channel", 5: "Message", 6: "Chunk", 0x0F: "DataEnd", 2: "Footer"}
+#: Bytes looked at, at once, when skipping a run of empty records (padding).
+_PADDING_BLOCK = 1 << 20
+
+
+class _CrcFile:
+    """Reads a file front to back, keeping the CRC-32 of every byte read (the data section
+    CRC of DataEnd covers the file from its magic to the DataEnd record)."""
+
+    def __init__(self, f, size: int) -> None:
+        self.f, self.size, self.pos, self.crc = f, size, 0, 0
+
+    def read(self, n: int) -> bytes:
+        from mcap.exceptions import EndOfFile
+
+        if n > self.size - self.pos:  # never allocate past the end of the file
+            raise EndOfFile("file ends mid-record")
+        data = self.f.read(n)
+        if len(data) < n:  # pragma: no cover - the file shrank while being read
+            raise EndOfFile("file ends mid-record")
+        self.crc = zlib.crc32(data, self.crc)
+        self.pos += n
+        return data
+
+    def skip(self, n: int) -> None:
+        """Skip ``n`` bytes (an attachment, an index), reading them in blocks for the CRC."""
+        from mcap.exceptions import EndOfFile
+
+        if n > self.size - self.pos:
+            raise EndOfFile("file ends mid-record")
+        while n > 0:
+            n -= len(self.read(min(n, _PADDING_BLOCK)))
+
+    def skip_padding(self, head: bytes) -> None:
+        """After an empty record ``head`` (9 bytes), skip the run of identical empty records
+        that follows it in blocks, with numpy: a megabyte of zero bytes costs no Python loop
+        per record."""
+        pattern = np.frombuffer(head, np.uint8)
+        while self.pos < self.size:
+            block = self.f.read(min(_PADDING_BLOCK, self.size - self.pos) // 9 * 9)
+            if not block:
+                return
+            rows = np.frombuffer(block, np.uint8).reshape(-1, 9)
+            same = (rows == pattern).all(axis=1)
+            k = len(same) if same.all() else int(np.argmin(same))
+            self.crc = zlib.crc32(block[: 9 * k], self.crc)
+            self.pos += 9 * k
+            if k < len(same):
+                self.f.seek(self.pos)
+                return
+
+
+def _records(f, size: int):
+    """The top-level records of an MCAP file (after its magic), as mcap's record objects:
+    Schema, Channel, Message, Chunk (compressed, unparsed), DataEnd (its CRC checked) and
+    Footer; anything else is skipped unread, runs of padding in bulk. Damage raises mcap's
+    exceptions (EndOfFile, CRCValidationError with the DataEnd record), as its
+    StreamReader does, but no record may claim more bytes than the file has."""
+    import io
+
+    from mcap import records as mcap_records
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import InvalidMagic
+    from mcap.stream_reader import CRCValidationError
+
+    src = _CrcFile(f, size)
+    src.read(8)
+    while True:
+        crc_before = src.crc
+        head = src.read(9)
+        op = head[0]
+        (length,) = struct.unpack_from("<Q", head, 1)
+        if op not in _TOP_LEVEL:
+            if length == 0:
+                src.skip_padding(head)
+            else:
+                src.skip(length)
+            continue
+        body = ReadDataStream(io.BytesIO(src.read(length)))
+        cls = getattr(mcap_records, _TOP_LEVEL[op])
+        rec = cls.read(body, length) if op == _OP_MESSAGE else cls.read(body)
+        if op == 0x0F and rec.data_section_crc not in (0, crc_before):
+            raise CRCValidationError(expected=rec.data_section_crc, actual=crc_before, record=rec)
+        yield rec
+        if op == 2:
+            magic = src.read(8)
+            if magic != MCAP_MAGIC:  # pragma: no cover - rare: damage after the footer
+                raise InvalidMagic(magic)
+            return
+
+
 def stream_batches(
     path: Path,
     select: Callable[[ChannelInfo], bool],
@@ -314,6 +443,7 @@ def stream_batches(
     problems: Problems,
     *,
     stats: McapStats | None = None,
+    max_chunk_bytes: int = IngestConfig.max_chunk_bytes,
 ) -> McapStats:
     """Read ``path`` front to back and call ``emit`` with every batch of selected messages.
 
@@ -329,6 +459,8 @@ def stream_batches(
         Damage found (truncation, CRC failures, bad records) is added here.
     stats : McapStats, optional
         Filled in place as reading goes (useful when ``emit`` stops the reading by raising).
+    max_chunk_bytes : int
+        Chunks declaring more uncompressed bytes are skipped (``ingest.max_chunk_bytes``).
 
     Returns
     -------
@@ -341,7 +473,7 @@ def stream_batches(
     """
     from mcap.exceptions import McapError
     from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-    from mcap.stream_reader import CRCValidationError, StreamReader
+    from mcap.stream_reader import CRCValidationError
 
     state = _State(select)
     if stats is not None:
@@ -355,12 +487,7 @@ def stream_batches(
         if f.read(8) != MCAP_MAGIC:
             raise ReaderError(f"{path}: not an MCAP file (bad magic)")
         f.seek(0)
-        reader = StreamReader(
-            f,
-            emit_chunks=True,
-            validate_crcs=True,
-        )
-        records = reader.records
+        records = _records(f, os.fstat(f.fileno()).st_size)
         loose = bytearray()
         saw_footer = False
         saw_loose = False
@@ -409,11 +536,22 @@ def stream_batches(
                     _walk(bytes(loose), state, emit, problems, "unchunked messages", False)
                     loose.clear()
                 size = rec.uncompressed_size
-                if size > _MAX_CHUNK_BYTES:
-                    problems.add(f"declares {size} bytes; chunk skipped", where)
+                if size > max_chunk_bytes:
+                    problems.add(
+                        f"declares {size} uncompressed bytes, more than ingest.max_chunk_bytes "
+                        f"({max_chunk_bytes}); chunk skipped",
+                        where,
+                    )
                     continue
                 try:
                     buf = _decompress(rec.compression, rec.data, size)
+                except _ChunkTooLargeError as exc:
+                    problems.add(
+                        f"declares {size} uncompressed bytes but {exc} (a decompression bomb "
+                        "or corrupt size); chunk skipped",
+                        where,
+                    )
+                    continue
                 except ValueError as exc:
                     if "unknown chunk compression" in str(exc):
                         problems.add(f"{exc}; chunk skipped", where)
@@ -464,6 +602,25 @@ def stream_batches(
     return stats
 
 
+#: A summary section larger than this is not read for sniffing (mcap's reader walks it a
+#: record at a time; a hostile footer may point it at a gigabyte of padding).
+_MAX_SUMMARY_BYTES = 64 << 20
+
+
+def _small_summary(f) -> bool:
+    """Whether the footer of an MCAP file points to a summary section of sane size."""
+    size = os.fstat(f.fileno()).st_size
+    if size < 8 + 29 + 8:
+        return False
+    f.seek(size - 8 - 29)
+    footer = f.read(29)
+    f.seek(0)
+    if footer[0] != 0x02:
+        return False
+    (start,) = struct.unpack_from("<Q", footer, 9)
+    return 0 < start <= size and size - start <= _MAX_SUMMARY_BYTES
+
+
 def scan_channels(path: Path, *, max_chunks: int = 4) -> list[ChannelInfo]:
     """The channels of an MCAP file, for choosing a backend: from the summary section when
     there is one, else from the records before the first ``max_chunks`` chunks' end (channels
@@ -472,7 +629,7 @@ def scan_channels(path: Path, *, max_chunks: int = 4) -> list[ChannelInfo]:
         from mcap.reader import SeekingReader
 
         with open(path, "rb") as f:
-            summary = SeekingReader(f).get_summary()
+            summary = SeekingReader(f).get_summary() if _small_summary(f) else None
         if summary is not None and summary.channels:
             out = []
             for ch in summary.channels.values():

@@ -64,6 +64,8 @@ def _check(obj: Any) -> str | None:
         v = obj[key]
         if isinstance(v, bool) or not isinstance(v, int | float):
             return f"JSON field {key!r} is not a number"
+        if isinstance(v, int) and not -1e308 < v < 1e308:  # no float64 holds it
+            return f"JSON field {key!r} is an integer beyond any float"
     return None
 
 
@@ -140,7 +142,9 @@ def read_mcap_json_log(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResu
                 batch.verified,
             )
 
-    stats = stream_batches(path, select, on_batch, problems)
+    stats = stream_batches(
+        path, select, on_batch, problems, max_chunk_bytes=cfg.ingest.max_chunk_bytes
+    )
     if not any(select(ch) for ch in stats.channels.values()):
         if stats.truncated and not stats.channels:
             first = problems.lines()[0].replace("; read up to there", "")
