@@ -63,6 +63,25 @@ WaitOpt = Annotated[
     bool,
     typer.Option("--wait", help="Wait while another softcontact writes --out (default: exit 1)."),
 ]
+WorkersOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        "-j",
+        min=1,
+        help="Processes working on the logs (default: every core; 1: in this process).",
+    ),
+]
+DaskOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--dask",
+        metavar="ADDRESS",
+        help="Run the per-log work on the Dask scheduler at ADDRESS (tcp://host:8786), or "
+        "'local' for a LocalCluster of --workers processes. Needs softcontact[dask]; the "
+        "workers must see the inputs and --out at the same paths.",
+    ),
+]
 
 
 def _interrupted_line() -> str:
@@ -126,6 +145,12 @@ def _emit(result: CommandResult, as_json: bool) -> None:
         sys.stdout.write(result.text.rstrip("\n") + "\n")
     sys.stdout.flush()
     raise typer.Exit(result.exit_code)
+
+
+def _workers(workers: int | None, dask: str | None):
+    from softcontact.parallel import Workers
+
+    return Workers.from_options(workers, dask)
 
 
 def _existing(paths: list[Path]) -> list[Path]:
@@ -242,6 +267,8 @@ def ingest(
     pipeline: PipelineOpt = None,
     force: ForceOpt = False,
     wait: WaitOpt = False,
+    workers: WorkersOpt = None,
+    dask: DaskOpt = None,
     json_: JsonOpt = False,
 ) -> None:
     """Read motor logs into actuation torque T_a and actuator angle θ_a."""
@@ -249,8 +276,11 @@ def ingest(
     from softcontact.progress import RichProgress
 
     cfg = _load(pipeline)
+    on = _workers(workers, dask)
     with RichProgress() as progress:
-        result = run_ingest(_existing(paths), cfg, out, force=force, progress=progress, wait=wait)
+        result = run_ingest(
+            _existing(paths), cfg, out, force=force, progress=progress, wait=wait, workers=on
+        )
     _emit(result, json_)
 
 
@@ -262,6 +292,8 @@ def estimate(
     pipeline: PipelineOpt = None,
     force: ForceOpt = False,
     wait: WaitOpt = False,
+    workers: WorkersOpt = None,
+    dask: DaskOpt = None,
     json_: JsonOpt = False,
 ) -> None:
     """Detect contact, name the phalanx and the DIP position: contacts.parquet and traces."""
@@ -270,8 +302,11 @@ def estimate(
 
     _existing([ingested])
     cfg = _load(pipeline)
+    on = _workers(workers, dask)
     with RichProgress() as progress:
-        result = run_estimate(ingested, cfg, out, force=force, progress=progress, wait=wait)
+        result = run_estimate(
+            ingested, cfg, out, force=force, progress=progress, wait=wait, workers=on
+        )
     _emit(result, json_)
 
 
@@ -317,6 +352,8 @@ def run(
         int, typer.Option("--max-traces", min=0, help="Trace plots for at most this many logs.")
     ] = 12,
     wait: WaitOpt = False,
+    workers: WorkersOpt = None,
+    dask: DaskOpt = None,
     json_: JsonOpt = False,
 ) -> None:
     """Ingest, estimate and report in one go: OUT/ingested, OUT/estimates, OUT/report."""
@@ -325,6 +362,7 @@ def run(
 
     _existing(list(paths) + ([labels] if labels else []))
     cfg = _load(pipeline)
+    on = _workers(workers, dask)
     with RichProgress() as progress:
         result = run_all(
             paths,
@@ -335,6 +373,7 @@ def run(
             max_traces=max_traces,
             progress=progress,
             wait=wait,
+            workers=on,
         )
     _emit(result, json_)
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from softcontact.config import PipelineConfig
 from softcontact.errors import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL, OutputError
 from softcontact.io.stagefolder import check_ours, clean_stale, folder_lock, write_manifest
+from softcontact.parallel import SERIAL, Workers
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult
 
@@ -32,8 +33,10 @@ def run_all(
     max_traces: int = 12,
     progress: Progress = NULL,
     wait: bool = False,
+    workers: Workers = SERIAL,
 ) -> CommandResult:
-    """Run the whole pipeline on ``paths`` into ``out``; see the module docstring."""
+    """Run the whole pipeline on ``paths`` into ``out``; see the module docstring. Ingest
+    and estimate run their per-log work on ``workers``."""
     out = Path(out)
     with folder_lock(out, wait=wait):
         check_ours(out, STAGE)
@@ -44,7 +47,7 @@ def run_all(
             raise OutputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
         inputs = [str(p) for p in paths] + ([str(labels)] if labels else [])
         write_manifest(out, stage=STAGE, cfg=cfg, inputs=inputs)
-        return _stages(paths, cfg, out, labels, force, max_traces, progress)
+        return _stages(paths, cfg, out, labels, force, max_traces, progress, workers)
 
 
 def _stages(
@@ -55,17 +58,27 @@ def _stages(
     force: bool,
     max_traces: int,
     progress: Progress,
+    workers: Workers,
 ) -> CommandResult:
     from softcontact.estimate.commands import run_estimate
     from softcontact.ingest.commands import run_ingest
     from softcontact.report.commands import run_report
 
-    ing = run_ingest(list(paths), cfg, out / "ingested", force=force, progress=progress)
+    ing = run_ingest(
+        list(paths), cfg, out / "ingested", force=force, progress=progress, workers=workers
+    )
     texts = [ing.text]
     summary: dict[str, object] = {"out": str(out), "ingest": ing.summary}
     if ing.exit_code == EXIT_FAILED:
         return CommandResult(EXIT_FAILED, summary, "\n".join(texts))
-    est = run_estimate(out / "ingested", cfg, out / "estimates", force=force, progress=progress)
+    est = run_estimate(
+        out / "ingested",
+        cfg,
+        out / "estimates",
+        force=force,
+        progress=progress,
+        workers=workers,
+    )
     texts.append(est.text)
     summary["estimate"] = {k: v for k, v in est.summary.items() if k != "contacts"}
     rep = run_report(

@@ -17,10 +17,13 @@ and the estimate stops with a :class:`~softcontact.errors.ConfigError` (exit 2).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import shutil
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +36,7 @@ from softcontact.config import PipelineConfig
 from softcontact.errors import ConfigError, InputError
 from softcontact.estimate.detect import EstimatorContext, FingerEstimate, estimate_finger
 from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
-from softcontact.io.partitions import read_partition, write_partition
+from softcontact.io.partitions import partition_dir, read_partition, write_partition
 from softcontact.io.stagefolder import (
     MANIFEST,
     check_ours,
@@ -43,13 +46,17 @@ from softcontact.io.stagefolder import (
     staged,
     write_manifest,
 )
+from softcontact.parallel import SERIAL, Workers, run_each
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult, warn_stderr
 from softcontact.schema import CONTACTS, SAMPLES, TRACES
 
 __all__ = [
     "STAGE",
+    "EstimateDone",
+    "EstimateTask",
     "bad_input_row",
+    "estimate_log",
     "estimate_table",
     "ingest_manifest",
     "run_estimate",
@@ -167,6 +174,7 @@ def run_estimate(
     progress: Progress = NULL,
     warn: Callable[[str], None] | None = None,
     wait: bool = False,
+    workers: Workers = SERIAL,
 ) -> CommandResult:
     """Estimate every (log, finger) of an ingested folder into ``out`` (module docstring).
 
@@ -194,9 +202,14 @@ def run_estimate(
             return _result(rows, out, skipped=True, elapsed=0.0)
         t0 = time.perf_counter()
         with staged(out) as stage:
-            ctx = EstimatorContext.from_pipeline(cfg)
             rows, compute = _estimate_all(
-                ingested, logs, cfg, ctx, stage, progress, rederive=rederived is not None
+                ingested,
+                logs,
+                cfg,
+                stage,
+                progress,
+                rederive=rederived is not None,
+                workers=workers,
             )
             contacts = pa.Table.from_pylist([typed_row(r) for r in rows], schema=CONTACTS)
             pq.write_table(contacts, stage / "contacts.parquet", compression="zstd")
@@ -215,55 +228,110 @@ def run_estimate(
     return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute)
 
 
+@dataclass(frozen=True)
+class EstimateTask:
+    """One log of an ingested folder to estimate: its LOGS rows ``recs``; its traces go
+    into ``traces_dir`` (the staging folder's ``traces``)."""
+
+    ingested: Path
+    log_id: str
+    recs: list[dict[str, Any]]
+    cfg: PipelineConfig
+    traces_dir: Path
+    rederive: bool
+
+
+@dataclass(frozen=True)
+class EstimateDone:
+    """What estimating one log gave: its contacts rows and the seconds in the estimator."""
+
+    rows: list[dict[str, Any]]
+    compute_s: float
+
+
+_CONTEXT: list[tuple[PipelineConfig, EstimatorContext]] = []
+
+
+def _context(cfg: PipelineConfig) -> EstimatorContext:
+    """The estimator context of ``cfg``, built once per process for a run's pipeline."""
+    if not _CONTEXT or _CONTEXT[0][0] != cfg:
+        _CONTEXT[:] = [(cfg, EstimatorContext.from_pipeline(cfg))]
+    return _CONTEXT[0][1]
+
+
+def estimate_log(task: EstimateTask) -> EstimateDone:
+    """The unit of work of estimate, the same in-process, on a pool or on Dask: read one
+    log's samples, estimate every finger, write its traces into the staging folder."""
+    cfg, log_id = task.cfg, task.log_id
+    recs = [dict(r) for r in task.recs]
+    readable = [r for r in recs if r["status"] in ("ok", "partial")]
+    traces: list[pa.Table] = []
+    rows: list[dict[str, Any]] = []
+    compute = 0.0
+    table = None
+    if readable:
+        try:
+            table = read_partition(task.ingested / "samples", log_id)
+        except InputError as exc:
+            for r in readable:
+                r["status"], r["message"] = "failed", str(exc)
+            readable = []
+    for rec in recs:
+        if rec not in readable or table is None:
+            rows.append(bad_input_row(rec, cfg.finger.name))
+            continue
+        finger = rec["finger"]
+        sub = table.filter(pa.compute.equal(table.column("finger"), finger))
+        sub = sub.sort_by("t_s")
+        if task.rederive:
+            sub = _rederived(sub, cfg)
+        c0 = time.perf_counter()
+        est = estimate_table(sub, _context(cfg))
+        compute += time.perf_counter() - c0
+        row = {"log_id": log_id, "finger": finger, **est.row()}
+        if rec["status"] == "partial":
+            note = f"log was partly readable: {rec.get('message') or ''}".strip()
+            row["message"] = "; ".join(m for m in (row["message"], note) if m)
+        rows.append(row)
+        traces.append(_trace_table(sub, log_id, finger, est))
+    if traces:
+        write_partition(task.traces_dir, log_id, pa.concat_tables(traces))
+    return EstimateDone(rows, compute)
+
+
+def _estimate_crashed(task: EstimateTask, reason: str) -> EstimateDone:
+    """The result of a log whose worker failed: bad_input rows, no traces kept."""
+    shutil.rmtree(partition_dir(task.traces_dir, task.log_id), ignore_errors=True)
+    msg = f"{task.log_id}: estimate {reason}"
+    rows = [bad_input_row({**r, "message": msg}, task.cfg.finger.name) for r in task.recs]
+    return EstimateDone(rows, 0.0)
+
+
 def _estimate_all(
     ingested: Path,
     logs: list[dict[str, Any]],
     cfg: PipelineConfig,
-    ctx: EstimatorContext,
     stage: Path,
     progress: Progress,
     *,
     rederive: bool,
+    workers: Workers,
 ) -> tuple[list[dict[str, Any]], float]:
     """Every (log, finger) of LOGS rows ``logs``: contacts rows (traces written into
     ``stage/traces``) and the seconds spent in the estimator."""
-    rows: list[dict[str, Any]] = []
-    compute = 0.0
     by_log: dict[str, list[dict[str, Any]]] = {}
     for rec in logs:
         by_log.setdefault(rec["log_id"], []).append(rec)
-    for log_id in progress.track(sorted(by_log), total=len(by_log), description="estimate"):
-        recs = by_log[log_id]
-        readable = [r for r in recs if r["status"] in ("ok", "partial")]
-        traces: list[pa.Table] = []
-        table = None
-        if readable:
-            try:
-                table = read_partition(ingested / "samples", log_id)
-            except InputError as exc:
-                for r in readable:
-                    r["status"], r["message"] = "failed", str(exc)
-                readable = []
-        for rec in recs:
-            if rec not in readable or table is None:
-                rows.append(bad_input_row(rec, cfg.finger.name))
-                continue
-            finger = rec["finger"]
-            sub = table.filter(pa.compute.equal(table.column("finger"), finger))
-            sub = sub.sort_by("t_s")
-            if rederive:
-                sub = _rederived(sub, cfg)
-            c0 = time.perf_counter()
-            est = estimate_table(sub, ctx)
-            compute += time.perf_counter() - c0
-            row = {"log_id": log_id, "finger": finger, **est.row()}
-            if rec["status"] == "partial":
-                note = f"log was partly readable: {rec.get('message') or ''}".strip()
-                row["message"] = "; ".join(m for m in (row["message"], note) if m)
-            rows.append(row)
-            traces.append(_trace_table(sub, log_id, finger, est))
-        if traces:
-            write_partition(stage / "traces", log_id, pa.concat_tables(traces))
+    tasks = [
+        EstimateTask(ingested, log_id, by_log[log_id], cfg, stage / "traces", rederive)
+        for log_id in sorted(by_log)
+    ]
+    rows: list[dict[str, Any]] = []
+    compute = 0.0
+    with contextlib.closing(run_each(estimate_log, tasks, workers, _estimate_crashed)) as done:
+        for res in progress.track(done, total=len(tasks), description="estimate"):
+            rows.extend(res.rows)
+            compute += res.compute_s
     return rows, compute
 
 

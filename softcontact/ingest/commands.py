@@ -32,11 +32,13 @@ partial (the rest are written), 1 none readable, 2 usage errors (raised as Usage
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -54,6 +56,7 @@ from softcontact.io.stagefolder import (
     staged,
     write_manifest,
 )
+from softcontact.parallel import SERIAL, Workers, run_each
 from softcontact.results import CommandResult, exit_code_for, warn_stderr
 from softcontact.schema import LOGS
 
@@ -62,7 +65,16 @@ if TYPE_CHECKING:
     from softcontact.ingest import LogRead
     from softcontact.progress import Progress
 
-__all__ = ["STAGE", "discover_logs", "run_ingest", "scan_logs", "sha256_file"]
+__all__ = [
+    "STAGE",
+    "IngestDone",
+    "IngestTask",
+    "discover_logs",
+    "ingest_log",
+    "run_ingest",
+    "scan_logs",
+    "sha256_file",
+]
 
 STAGE = "ingest"
 
@@ -212,6 +224,7 @@ def run_ingest(
     progress: Progress,
     warn: Callable[[str], None] | None = None,
     wait: bool = False,
+    workers: Workers = SERIAL,
 ) -> CommandResult:
     """Ingest motor logs into ``out`` (see the module docstring).
 
@@ -231,6 +244,8 @@ def run_ingest(
         Where the one-line message of each bad log goes (default: stderr).
     wait : bool
         Wait for another softcontact writing ``out`` instead of failing.
+    workers : Workers
+        Where the logs are read (:mod:`softcontact.parallel`); the output is the same.
 
     Returns
     -------
@@ -261,7 +276,9 @@ def run_ingest(
         clean_stale(out.parent)
         previous = {} if force else _previous(out, warn)
         with staged(out) as stage:
-            rows, entries = _ingest_all(logs, cfg, digest, previous, out, stage, progress, warn)
+            rows, entries = _ingest_all(
+                logs, cfg, digest, previous, out, stage, progress, warn, workers
+            )
             pq.write_table(pa.Table.from_pylist(rows, schema=LOGS), stage / "logs.parquet")
             write_manifest(
                 stage,
@@ -289,6 +306,50 @@ def run_ingest(
     return CommandResult(code, summary, "\n".join([_text(entries, counts, out), *listed]))
 
 
+@dataclass(frozen=True)
+class IngestTask:
+    """One log to ingest into ``samples_dir`` (the staging folder's ``samples``); ``old``
+    its LOGS rows in the previous output ``out`` (for reuse), ``duplicate`` the message
+    when its log_id is already taken."""
+
+    path: Path
+    log_id: str
+    cfg: PipelineConfig
+    digest: str
+    old: list[dict[str, Any]] | None
+    out: Path
+    samples_dir: Path
+    duplicate: str = ""
+
+
+@dataclass(frozen=True)
+class IngestDone:
+    """What ingesting one log gave: its LOGS rows and whether its old output was reused."""
+
+    rows: list[dict[str, Any]]
+    skipped: bool
+
+
+def ingest_log(task: IngestTask) -> IngestDone:
+    """The unit of work of ingest, the same in-process, on a pool or on Dask: read one log
+    and write its partition into the staging folder."""
+    if task.duplicate:
+        return IngestDone(
+            [_bare_row(task.log_id, str(task.path), "", task.digest, task.duplicate)], False
+        )
+    rows, skipped = _ingest_one(
+        task.path, task.log_id, task.cfg, task.digest, task.old, task.out, task.samples_dir
+    )
+    return IngestDone(rows, skipped)
+
+
+def _ingest_crashed(task: IngestTask, reason: str) -> IngestDone:
+    """The result of a log whose worker failed: nothing of it is kept in the staging."""
+    shutil.rmtree(task.samples_dir / partition_name(task.log_id), ignore_errors=True)
+    msg = f"{task.path}: {reason}; log not ingested"
+    return IngestDone([_bare_row(task.log_id, str(task.path), "", task.digest, msg)], False)
+
+
 def _ingest_all(
     logs: list[Path],
     cfg: PipelineConfig,
@@ -298,6 +359,7 @@ def _ingest_all(
     stage: Path,
     progress: Progress,
     warn: Callable[[str], None],
+    workers: Workers,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Every log into ``stage/samples``: its LOGS rows and its summary entry."""
     rows: list[dict[str, Any]] = []
@@ -305,23 +367,25 @@ def _ingest_all(
     first_path: dict[str, Path] = {}
     samples_dir = stage / "samples"
     samples_dir.mkdir()
-    for path in progress.track(logs, total=len(logs), description="ingest"):
+    tasks = []
+    for path in logs:
         log_id = path.stem
-        source = str(path)
-        skipped = False
+        dup = ""
         if log_id in first_path:
-            msg = f"{path}: duplicate log_id {log_id!r} (already used by {first_path[log_id]})"
-            log_rows = [_bare_row(log_id, source, "", digest, msg)]
+            dup = f"{path}: duplicate log_id {log_id!r} (already used by {first_path[log_id]})"
         else:
             first_path[log_id] = path
-            log_rows, skipped = _ingest_one(
-                path, log_id, cfg, digest, previous.get(log_id), out, samples_dir
-            )
-        for r in log_rows:
-            if r["status"] != "ok" and r["message"]:
-                warn(r["message"])
-        rows.extend(log_rows)
-        entries.append(_entry(log_id, source, log_rows, skipped))
+        old = None if dup else previous.get(log_id)
+        tasks.append(IngestTask(path, log_id, cfg, digest, old, out, samples_dir, dup))
+    with contextlib.closing(run_each(ingest_log, tasks, workers, _ingest_crashed)) as done:
+        for task, res in zip(
+            tasks, progress.track(done, total=len(tasks), description="ingest"), strict=True
+        ):
+            for r in res.rows:
+                if r["status"] != "ok" and r["message"]:
+                    warn(r["message"])
+            rows.extend(res.rows)
+            entries.append(_entry(task.log_id, str(task.path), res.rows, res.skipped))
     return rows, entries
 
 

@@ -1,0 +1,211 @@
+"""Where the per-log work of a stage runs: in this process, on a local process pool, or on a
+Dask cluster.
+
+A stage describes its work as one picklable task per log and one module-level function that
+does a task (reads the log, computes, writes that log's partition into the stage's staging
+folder) and returns a small result. :func:`run_each` runs that same function everywhere and
+yields the results in task order, so the output does not depend on where it ran.
+
+A task whose function raises, or whose worker process dies (a crash, the OOM killer), does
+not stop the run: its result is ``crashed(task, reason)``, the stage's one-line failure for
+that log. After a pool dies, the tasks that were in flight are run again one at a time, so
+only the log that kills its worker fails.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from softcontact.errors import UsageError
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future, ProcessPoolExecutor
+
+__all__ = ["SERIAL", "Workers", "default_workers", "run_each"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: ``--dask`` value that starts a LocalCluster instead of connecting to a scheduler.
+DASK_LOCAL = "local"
+_DASK_HINT = "--dask needs the dask extra: pip install 'softcontact[dask]'"
+
+
+def default_workers() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass(frozen=True)
+class Workers:
+    """Where the per-log tasks run.
+
+    ``n`` processes of a local pool (1: in this process); with ``dask`` set, the Dask
+    scheduler at that address, or with ``"local"`` a LocalCluster of ``n`` workers.
+    """
+
+    n: int = 1
+    dask: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.n < 1:
+            raise UsageError(f"--workers must be at least 1 (got {self.n})")
+
+    @classmethod
+    def from_options(cls, workers: int | None, dask: str | None) -> Workers:
+        """The CLI's ``--workers`` (default: every core) and ``--dask``."""
+        return cls(default_workers() if workers is None else workers, dask or None)
+
+
+SERIAL = Workers()
+
+
+def run_each(
+    fn: Callable[[T], R],
+    tasks: Sequence[T],
+    workers: Workers,
+    crashed: Callable[[T, str], R],
+) -> Iterator[R]:
+    """``fn(task)`` for every task, yielded in task order (see the module docstring).
+
+    Use it closed (``contextlib.closing``): closing stops the workers.
+    """
+    if not tasks:
+        return
+    if workers.dask:
+        yield from _dask(fn, tasks, workers, crashed)
+    elif workers.n == 1 or len(tasks) == 1:
+        for task in tasks:
+            yield _guarded(fn, task, crashed)
+    else:
+        yield from _pool(fn, tasks, min(workers.n, len(tasks)), crashed)
+
+
+def _reason(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())[:200]
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _guarded(fn: Callable[[T], R], task: T, crashed: Callable[[T, str], R]) -> R:
+    try:
+        return fn(task)
+    except Exception as exc:
+        return crashed(task, f"failed in the worker ({_reason(exc)})")
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the parent alone decides, and stops the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _new_pool(n: int) -> ProcessPoolExecutor:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("forkserver")
+    # The server imports the heavy modules once; each worker is a cheap fork of it.
+    ctx.set_forkserver_preload(["softcontact.ingest.commands", "softcontact.estimate.commands"])
+    return ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_init)
+
+
+def _pool(
+    fn: Callable[[T], R], tasks: Sequence[T], n: int, crashed: Callable[[T, str], R]
+) -> Iterator[R]:
+    pending = deque(range(len(tasks)))
+    window: deque[tuple[int, Future]] = deque()
+    pool = _new_pool(n)
+    try:
+        while pending or window:
+            while pending and len(window) < 2 * n:
+                i = pending.popleft()
+                window.append((i, pool.submit(fn, tasks[i])))
+            i, fut = window.popleft()
+            outcome = _outcome(fut, tasks[i], crashed)
+            if outcome is not _BROKEN:
+                yield outcome
+                continue
+            # The pool died: the tasks in flight are retried alone, so that only the log
+            # that kills its worker fails.
+            in_flight = [(i, fut), *window]
+            window.clear()
+            pool.shutdown(wait=True, cancel_futures=True)
+            for j, f in in_flight:
+                got = _outcome(f, tasks[j], crashed)
+                yield _alone(fn, tasks[j], crashed) if got is _BROKEN else got
+            pool = _new_pool(n)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+_BROKEN: Any = object()
+
+
+def _outcome(fut: Future, task: T, crashed: Callable[[T, str], R]) -> R:
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return fut.result()
+    except BrokenProcessPool:
+        return _BROKEN
+    except Exception as exc:
+        return crashed(task, f"failed in the worker ({_reason(exc)})")
+
+
+def _alone(fn: Callable[[T], R], task: T, crashed: Callable[[T, str], R]) -> R:
+    pool = _new_pool(1)
+    try:
+        got = _outcome(pool.submit(fn, task), task, crashed)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    if got is _BROKEN:
+        return crashed(task, "its worker process died (crashed or was killed)")
+    return got
+
+
+def _dask(
+    fn: Callable[[T], R], tasks: Sequence[T], workers: Workers, crashed: Callable[[T, str], R]
+) -> Iterator[R]:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError(_DASK_HINT) from None
+    with contextlib.ExitStack() as stack:
+        if workers.dask == DASK_LOCAL:
+            import logging
+
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=workers.n,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=":0",
+                    silence_logs=logging.ERROR,
+                )
+            )
+            client = stack.enter_context(Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(Client(workers.dask, timeout="10s"))
+            except (OSError, TimeoutError) as exc:
+                raise UsageError(
+                    f"--dask {workers.dask}: cannot reach the scheduler ({_reason(exc)})"
+                ) from None
+        futures = client.map(fn, list(tasks), pure=False)
+        try:
+            for task, fut in zip(tasks, futures, strict=True):
+                try:
+                    yield fut.result()
+                except Exception as exc:  # the task raised, or killed its workers
+                    yield crashed(task, f"failed in the worker ({_reason(exc)})")
+        finally:
+            client.cancel(futures)
