@@ -26,8 +26,9 @@ fuzz: install
 demo: install
 	$(BIN)/softcontact run sample_logs --labels sample_logs/labels.csv --out demo_out --force
 
+# ARGS=--scale-only: only the row of 10 000 closings on every core; ARGS=--quick: a smoke run.
 bench: install
-	$(BIN)/python bench/bench.py
+	$(BIN)/python bench/bench.py $(ARGS)
 
 lint: install
 	$(BIN)/ruff check softcontact tests bench

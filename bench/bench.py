@@ -3,9 +3,14 @@
 1. ingest throughput and peak memory against pyarrow's and mcap's bare readers
    (bench/bench_ingest.py);
 2. estimator accuracy on simulated real-finger effects, before and after calibrate, and the
-   estimation time of one log (bench/bench_estimate.py).
+   estimation time of one log (bench/bench_estimate.py);
+3. the scale row: 10 000 closings ingested and estimated with --workers equal to the core
+   count, the speed-up from 1 to N workers and the peak memory per worker
+   (bench/bench_scale.py).
 
-    python bench/bench.py [--quick]
+    python bench/bench.py [--quick] [--scale-only]
+
+``--scale-only`` runs the scale row alone (``make bench ARGS=--scale-only``).
 """
 
 from __future__ import annotations
@@ -40,14 +45,20 @@ def _machine() -> str:
 
 def main() -> int:
     quick = "--quick" in sys.argv[1:]
+    scale_only = "--scale-only" in sys.argv[1:]
     import bench_estimate
     import bench_ingest
+    import bench_scale
 
     print(f"softcontact benchmark, {time.strftime('%Y-%m-%d %H:%M')}; machine: {_machine()}\n")
     t0 = time.perf_counter()
-    bench_ingest.main(["--n", "200000", "--big", "0"] if quick else [])
-    print()
-    rc = bench_estimate.main(["--quick"] if quick else [])
+    rc = 0
+    if not scale_only:
+        bench_ingest.main(["--n", "200000", "--big", "0"] if quick else [])
+        print()
+        rc = bench_estimate.main(["--quick"] if quick else [])
+        print()
+    bench_scale.main(["--n", "1000", "--speedup-n", "200"] if quick else [])
     print(f"\nbenchmark finished in {time.perf_counter() - t0:.0f} s")
     return rc
 

@@ -364,14 +364,14 @@ def _trace_table(sub: pa.Table, log_id: str, finger: str, est: FingerEstimate) -
     tr = est.traces
     return pa.table(
         {
-            "log_id": pa.array([log_id] * n, pa.string()),
-            "finger": pa.array([finger] * n, pa.string()),
+            "log_id": pa.repeat(pa.scalar(log_id, pa.string()), n),
+            "finger": pa.repeat(pa.scalar(finger, pa.string()), n),
             "t_s": sub.column("t_s"),
             "ta_nmm": sub.column("ta_nmm"),
             "theta_a_rad": sub.column("theta_a_rad"),
             "ka_nmm_per_rad": pa.array(tr["ka_nmm_per_rad"], pa.float64(), from_pandas=True),
             "residual_rad": pa.array(tr["residual_rad"], pa.float64()),
-            "segment": pa.array(list(tr["segment"]), pa.string()),
+            "segment": pa.array(tr["segment"], pa.string()),
         },
         schema=TRACES,
     )

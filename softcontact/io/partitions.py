@@ -25,10 +25,18 @@ def partition_dir(root: str | Path, log_id: str) -> Path:
 
 
 def write_partition(root: str | Path, log_id: str, table: pa.Table) -> Path:
-    """Write one log's table atomically as ``part-0.parquet`` of its partition."""
+    """Write one log's table atomically as ``part-0.parquet`` of its partition.
+
+    Only the string columns (ids, labels) are dictionary-encoded and only time has column
+    statistics: nothing filters on the others, and both halve the write time.
+    """
     path = partition_dir(root, log_id) / "part-0.parquet"
+    strings = [f.name for f in table.schema if pa.types.is_string(f.type)]
+    stats = ["t_s"] if "t_s" in table.schema.names else False
     with atomic_file(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(
+            table, tmp, compression="zstd", use_dictionary=strings, write_statistics=stats
+        )
     return path
 
 
