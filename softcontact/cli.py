@@ -107,6 +107,11 @@ def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
+        import pyarrow
+
+        # pyarrow would otherwise put its own SIGINT handler in place during long reads.
+        # Imported here, not in main(): `--help` and usage errors need no pyarrow.
+        pyarrow.enable_signal_handlers(False)
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warning
             try:
@@ -404,10 +409,6 @@ def main() -> None:
     """Console-script entry point. Usage errors exit 2 (typer's own handling); the package's
     errors are mapped by each command's guard; SIGINT exits 130 and SIGTERM 143, after the
     command has removed its staging."""
-    import pyarrow
-
-    # pyarrow would otherwise put its own SIGINT handler in place during long reads.
-    pyarrow.enable_signal_handlers(False)
     signal.signal(signal.SIGINT, raise_interrupted)
     signal.signal(signal.SIGTERM, raise_interrupted)
     app(prog_name="softcontact")
