@@ -75,10 +75,11 @@ def estimate_logs(
 ) -> pd.DataFrame:
     """Estimate every finger of every log in ``paths`` (files, or folders searched
     recursively as ``ingest`` does) into a DataFrame with the columns of
-    ``contacts.parquet``; a log that cannot be read gets status ``bad_input``."""
+    ``contacts.parquet``, one row per closing; a log that cannot be read gets status
+    ``bad_input``."""
     import pyarrow as pa
 
-    from softcontact.estimate.commands import bad_input_row, estimate_table, typed_row
+    from softcontact.estimate.commands import bad_input_row, estimate_closings, typed_row
     from softcontact.ingest import read_log as read_one
     from softcontact.ingest.commands import discover_logs
     from softcontact.schema import CONTACTS
@@ -94,7 +95,7 @@ def estimate_logs(
             if f.samples is None:
                 rows.append(bad_input_row(rec, cfg.finger.name))
                 continue
-            est = estimate_table(f.samples, ctx)
-            rows.append({"log_id": lr.log_id, "finger": f.finger, **est.row()})
+            for c in estimate_closings(f.samples, ctx):
+                rows.append({"log_id": lr.log_id, "finger": f.finger, **c.row()})
     table = pa.Table.from_pylist([typed_row(r) for r in rows], schema=CONTACTS)
     return table.to_pandas()

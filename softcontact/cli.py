@@ -202,6 +202,12 @@ def simulate(
         int | None,
         typer.Option("--calibration-logs", help="Also write N free closings with opening."),
     ] = None,
+    grasps: Annotated[
+        int,
+        typer.Option(
+            "--grasps", min=1, help="Grasps per log: each closes, holds, opens back to rest."
+        ),
+    ] = 1,
     json_: JsonOpt = False,
 ) -> None:
     """Simulate closings with known truth: logs/, labels.csv, truth.csv, true_pipeline.toml."""
@@ -219,6 +225,7 @@ def simulate(
             fmt=fmt.value,
             noise_ma=noise_ma,
             fingers=fingers,
+            grasps=grasps,
             lag_s=scaled(lag_ms, 1e-3),
             contact_friction=mu,
             friction_spread=friction_spread,

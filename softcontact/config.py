@@ -205,6 +205,12 @@ class EstimateConfig:
     detect_persist_nmm: float = 0.6
     #: Actuator motion below this (rad) over the log means no motion.
     min_motion_rad: float = 0.05
+    #: Segmentation of a log into closings (docs/formats.md: Contact estimates): θ_a rising
+    #: above ``closing_start_rad`` starts a closing, and only θ_a falling back below
+    #: ``closing_end_rad`` (the finger opened, near its rest) ends it, so noise, pauses,
+    #: holds and small reversals between the two never split a closing (rad).
+    closing_start_rad: float = 0.15
+    closing_end_rad: float = 0.05
     #: Post-/pre-contact stiffness ratio that counts as a contact (model: ≥ 1.76).
     min_stiffness_ratio: float = 1.3
     #: The stiffness jump must exceed this many standard errors (noise).
@@ -364,6 +370,8 @@ RANGES: dict[str, Range] = {
     "estimate.detect_threshold_rad": Range(1e-6, 10.0, "rad"),
     "estimate.detect_persist_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.min_motion_rad": Range(1e-6, 100.0, "rad"),
+    "estimate.closing_start_rad": Range(1e-6, 100.0, "rad"),
+    "estimate.closing_end_rad": Range(0.0, 100.0, "rad"),
     "estimate.min_stiffness_ratio": Range(1e-3, 1000.0),
     "estimate.min_significance": Range(1e-3, 1000.0, "standard errors"),
     "estimate.pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
@@ -611,6 +619,13 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
                     source=source,
                     key=key + ".stiffness_nmm_per_rad",
                 )
+    e = cfg.estimate
+    if e.closing_end_rad >= e.closing_start_rad:
+        raise ConfigError(
+            f"must be < estimate.closing_start_rad ({e.closing_start_rad})",
+            source=source,
+            key="estimate.closing_end_rad",
+        )
     t = cfg.tables
     if t.ta_max_nmm <= t.ta_min_nmm:
         raise ConfigError(

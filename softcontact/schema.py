@@ -6,8 +6,8 @@ Folder layouts::
 
     INGESTED/logs.parquet                  one row per (log, finger): LOGS
     INGESTED/samples/<partition>/*.parquet  per-sample actuation table: SAMPLES
-    ESTIMATES/contacts.parquet             one row per (log, finger): CONTACTS
-    ESTIMATES/traces/<partition>/*.parquet  per-sample traces: TRACES
+    ESTIMATES/contacts.parquet             one row per (log, finger, closing): CONTACTS
+    ESTIMATES/traces/<partition>/*.parquet  per-sample traces, every closing: TRACES
 
 ``<partition>`` is :func:`softcontact.io.stagefolder.partition_name` of the log id; every
 table holds the id itself as its ``log_id`` string column.
@@ -19,12 +19,15 @@ import pyarrow as pa
 
 __all__ = [
     "CANONICAL",
+    "CLOSING_COLUMNS",
+    "CLOSING_KEY",
     "CONTACTS",
     "LABELS_COLUMNS",
     "LOGS",
     "SAMPLES",
     "STATUSES",
     "TRACES",
+    "TRACES_ADDED",
 ]
 
 #: What every reader backend returns (before signal conditioning), one row per sample.
@@ -74,11 +77,21 @@ LOGS = pa.schema(
 #: Estimate statuses: ``ok`` and machine-readable reasons.
 STATUSES = ("ok", "ambiguous", "no_motion", "too_short", "kc_out_of_range", "bad_input")
 
+#: The columns that say which closing of a log a contacts or traces row belongs to
+#: (:mod:`softcontact.estimate.segment`): its 0-based index and the time span of its
+#: segment of the log (s, the log's clock). Older estimates without them are closing 0.
+CLOSING_COLUMNS = ("closing", "t_start_s", "t_end_s")
+#: The key of one closing in contacts.parquet, labels, truth and the report's tables.
+CLOSING_KEY = ("log_id", "finger", "closing")
+
 #: ESTIMATES/contacts.parquet: docs/formats.md's columns first, then ours.
 CONTACTS = pa.schema(
     [
         ("log_id", pa.string()),
         ("finger", pa.string()),
+        ("closing", pa.int64()),  # 0-based index of the closing in the log
+        ("t_start_s", pa.float64()),  # the closing's segment of the log, s
+        ("t_end_s", pa.float64()),
         ("contact_detected", pa.bool_()),
         ("t_contact_s", pa.float64()),
         ("ta_contact_nmm", pa.float64()),
@@ -108,11 +121,14 @@ CONTACTS = pa.schema(
     ]
 )
 
-#: ESTIMATES/traces/<partition>/: what the estimate used, per sample.
+#: ESTIMATES/traces/<partition>/: what the estimate used, per sample. Traces written before
+#: ``closing`` existed read as closing 0.
+TRACES_ADDED = ("closing",)
 TRACES = pa.schema(
     [
         ("log_id", pa.string()),
         ("finger", pa.string()),
+        ("closing", pa.int64()),  # the closing whose segment holds the sample
         ("t_s", pa.float64()),
         ("ta_nmm", pa.float64()),
         ("theta_a_rad", pa.float64()),

@@ -21,6 +21,7 @@ import hashlib
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,7 @@ from softcontact import __version__
 from softcontact.config import PipelineConfig
 from softcontact.errors import ConfigError, InputError
 from softcontact.estimate.detect import EstimatorContext, FingerEstimate, estimate_finger
+from softcontact.estimate.segment import closing_bounds
 from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
 from softcontact.io.partitions import read_partition, write_partition
 from softcontact.io.stagefolder import (
@@ -49,7 +51,9 @@ from softcontact.schema import CONTACTS, SAMPLES, TRACES
 
 __all__ = [
     "STAGE",
+    "ClosingResult",
     "bad_input_row",
+    "estimate_closings",
     "estimate_table",
     "ingest_manifest",
     "run_estimate",
@@ -61,7 +65,7 @@ _DERIVED = ("ta_nmm", "theta_a_rad", "theta_a_velocity_rad_s", "direction")
 
 
 def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEstimate:
-    """Estimate one finger from its SAMPLES table (pyarrow Table or pandas DataFrame)."""
+    """Estimate one closing from its SAMPLES table (pyarrow Table or pandas DataFrame)."""
     tbl = samples if isinstance(samples, pa.Table) else pa.Table.from_pandas(samples)
     cols = {
         name: tbl.column(name).to_numpy()
@@ -77,6 +81,43 @@ def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEsti
         cols["direction"],
         ctx=ctx,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class ClosingResult:
+    """One closing of a finger's log: its index, its segment of the samples and the
+    estimate on that segment."""
+
+    closing: int
+    samples: pa.Table
+    estimate: FingerEstimate
+
+    def row(self) -> dict[str, Any]:
+        """The contacts columns of this closing (without log_id and finger)."""
+        t = self.samples.column("t_s")
+        return {
+            "closing": self.closing,
+            "t_start_s": float(t[0].as_py()) if len(t) else None,
+            "t_end_s": float(t[-1].as_py()) if len(t) else None,
+            **self.estimate.row(),
+        }
+
+
+def estimate_closings(samples: pa.Table | Any, ctx: EstimatorContext) -> list[ClosingResult]:
+    """Segment one finger's time-ordered SAMPLES table into closings
+    (:func:`~softcontact.estimate.segment.closing_bounds`) and estimate each one on its own
+    segment. A log with one closing (or none) is one segment, the whole log."""
+    tbl = samples if isinstance(samples, pa.Table) else pa.Table.from_pandas(samples)
+    bounds = closing_bounds(
+        tbl.column("theta_a_rad").to_numpy(),
+        start_rad=ctx.settings.closing_start_rad,
+        end_rad=ctx.settings.closing_end_rad,
+    )
+    out = []
+    for j, (lo, hi) in enumerate(bounds.tolist()):
+        part = tbl if (lo, hi) == (0, tbl.num_rows) else tbl.slice(lo, hi - lo)
+        out.append(ClosingResult(j, part, estimate_table(part, ctx)))
+    return out
 
 
 def _rederived(sub: pa.Table, cfg: PipelineConfig) -> pa.Table:
@@ -254,17 +295,25 @@ def _estimate_all(
             if rederive:
                 sub = _rederived(sub, cfg)
             c0 = time.perf_counter()
-            est = estimate_table(sub, ctx)
+            closings = estimate_closings(sub, ctx)
             compute += time.perf_counter() - c0
-            row = {"log_id": log_id, "finger": finger, **est.row()}
-            if rec["status"] == "partial":
-                note = f"log was partly readable: {rec.get('message') or ''}".strip()
-                row["message"] = "; ".join(m for m in (row["message"], note) if m)
-            rows.append(row)
-            traces.append(_trace_table(sub, log_id, finger, est))
+            for c in closings:
+                rows.append(_contacts_row(log_id, finger, rec, c))
+                traces.append(_trace_table(c.samples, log_id, finger, c))
         if traces:
             write_partition(stage / "traces", log_id, pa.concat_tables(traces))
     return rows, compute
+
+
+def _contacts_row(
+    log_id: str, finger: str, rec: dict[str, Any], c: ClosingResult
+) -> dict[str, Any]:
+    """The contacts row of one closing; a partly readable log says so in its message."""
+    row = {"log_id": log_id, "finger": finger, **c.row()}
+    if rec["status"] == "partial":
+        note = f"log was partly readable: {rec.get('message') or ''}".strip()
+        row["message"] = "; ".join(m for m in (row["message"], note) if m)
+    return row
 
 
 def bad_input_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
@@ -274,6 +323,9 @@ def bad_input_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
     row.update(
         log_id=rec["log_id"],
         finger=rec["finger"] or default_finger,
+        closing=0,
+        t_start_s=rec.get("t_start_s"),
+        t_end_s=rec.get("t_end_s"),
         contact_detected=False,
         confidence=0.0,
         status="bad_input",
@@ -291,13 +343,14 @@ def typed_row(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _trace_table(sub: pa.Table, log_id: str, finger: str, est: FingerEstimate) -> pa.Table:
+def _trace_table(sub: pa.Table, log_id: str, finger: str, c: ClosingResult) -> pa.Table:
     n = sub.num_rows
-    tr = est.traces
+    tr = c.estimate.traces
     return pa.table(
         {
             "log_id": pa.array([log_id] * n, pa.string()),
             "finger": pa.array([finger] * n, pa.string()),
+            "closing": pa.array(np.full(n, c.closing, dtype=np.int64)),
             "t_s": sub.column("t_s"),
             "ta_nmm": sub.column("ta_nmm"),
             "theta_a_rad": sub.column("theta_a_rad"),

@@ -16,11 +16,12 @@ Output folder::
     OUT/index.html           the page (relative links only, no scripts)
     OUT/summary.parquet      tidy rows: section, group, metric, value, count, n, unit, definition
     OUT/confusion.parquet    labelled × estimated phalanx counts (with labels only)
-    OUT/per_log.parquet      one row per (log_id, finger): estimate beside label, verdict
+    OUT/per_log.parquet      one row per (log_id, finger, closing): estimate, label, verdict
     OUT/summary.json         the machine summary (what ``--json`` prints)
     OUT/manifest.json        the stage folder's manifest
     OUT/success_rates.png, kc_scatter.png, confusion.png (with labels), kc_distribution.png
-    OUT/traces/<log_id>__<finger>.png   at most ``max_traces`` of them
+    OUT/traces/<log_id>__<finger>[__c<k>].png   at most ``max_traces`` of them (closing k > 0
+                                                named)
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ from softcontact.report.metrics import (
     summary_table,
 )
 from softcontact.results import CommandResult, warn_stderr
+from softcontact.schema import CLOSING_KEY
 
 __all__ = ["STAGE", "run_report"]
 
@@ -186,8 +188,8 @@ def _report(
             default_finger=cfg.finger.name,
             dip_boundary=cfg.estimate.dip_ab_boundary,
         )
-        keys = set(zip(contacts["log_id"], contacts["finger"], strict=True))
-        matched = [k in keys for k in zip(lab_df["log_id"], lab_df["finger"], strict=True)]
+        keys = set(contacts[list(CLOSING_KEY)].itertuples(index=False, name=None))
+        matched = [k in keys for k in lab_df[list(CLOSING_KEY)].itertuples(index=False, name=None)]
         if not any(matched):
             r = lab_df.iloc[0]
             raise InputError(
@@ -229,7 +231,9 @@ def _report(
         _write_parquet(summary, SUMMARY, stage / "summary.parquet")
         files.append(("summary.parquet", "tidy summary rows (schema in the page's table)"))
         _write_parquet(per_log, PER_LOG, stage / "per_log.parquet")
-        files.append(("per_log.parquet", "one row per (log_id, finger): estimate and label"))
+        files.append(
+            ("per_log.parquet", "one row per (log_id, finger, closing): estimate and label")
+        )
         if confusion is not None:
             _write_parquet(confusion, CONFUSION, stage / "confusion.parquet")
             files.append(("confusion.parquet", "labelled × estimated phalanx counts"))
@@ -285,9 +289,10 @@ def _report(
         used_names: set[str] = set()
         for i in progress.track(chosen, total=len(chosen), description="report: traces"):
             row = per_log.loc[i]
-            name = _trace_name(str(row["log_id"]), str(row["finger"]), used_names)
+            closing = int(row["closing"])
+            name = _trace_name(str(row["log_id"]), str(row["finger"]), closing, used_names)
             try:
-                trace = read_trace(trace_dirs[str(row["log_id"])], str(row["finger"]))
+                trace = read_trace(trace_dirs[str(row["log_id"])], str(row["finger"]), closing)
             except InputError as exc:
                 notes.append(f"trace not plotted: {exc}")
                 continue
@@ -301,7 +306,7 @@ def _report(
             trace_pics.append(
                 html_mod.Picture(
                     f"traces/{name}",
-                    f"{row['log_id']} / {row['finger']}",
+                    _closing_title(row),
                     f"verdict: {row['verdict']}",
                 )
             )
@@ -363,10 +368,17 @@ def _write_parquet(df: pd.DataFrame, schema: pa.Schema, path: Path) -> None:
     pq.write_table(table, path)
 
 
-def _trace_name(log_id: str, finger: str, used: set[str]) -> str:
-    base = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{log_id}__{finger}").strip("._") or "trace"
+def _closing_title(row: Any) -> str:
+    """``log / finger``, with ``· closing k`` for every closing but a log's first."""
+    k = int(row["closing"])
+    return f"{row['log_id']} / {row['finger']}" + (f" · closing {k}" if k else "")
+
+
+def _trace_name(log_id: str, finger: str, closing: int, used: set[str]) -> str:
+    stem = f"{log_id}__{finger}" + (f"__c{closing}" if closing else "")
+    base = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._") or "trace"
     if len(base) > _MAX_TRACE_NAME:  # a file name has at most 255 bytes
-        digest = hashlib.sha256(f"{log_id}\0{finger}".encode()).hexdigest()[:12]
+        digest = hashlib.sha256(f"{log_id}\0{finger}\0{closing}".encode()).hexdigest()[:12]
         base = f"{base[: _MAX_TRACE_NAME - 13]}-{digest}"
     name, k = f"{base}.png", 2
     while name in used:
@@ -401,11 +413,11 @@ def _notes(per_log: pd.DataFrame, summary: pd.DataFrame, labelled: bool, truth: 
     if labelled:
         unl = per_log[per_log["estimated"] & ~per_log["labelled"]]
         if len(unl):
-            ids = ", ".join(f"{a}/{b}" for a, b in zip(unl["log_id"], unl["finger"], strict=True))
+            ids = ", ".join(_closing_ids(unl))
             notes.append(f"{len(unl)} estimate(s) have no label and are in no rate: {_cut(ids)}")
         lwe = per_log[~per_log["estimated"] & per_log["labelled"]]
         if len(lwe):
-            ids = ", ".join(f"{a}/{b}" for a, b in zip(lwe["log_id"], lwe["finger"], strict=True))
+            ids = ", ".join(_closing_ids(lwe))
             notes.append(
                 f"{len(lwe)} labelled closing(s) have no estimate and are in no rate: {_cut(ids)}"
             )
@@ -414,6 +426,14 @@ def _notes(per_log: pd.DataFrame, summary: pd.DataFrame, labelled: bool, truth: 
         elif not (summary["section"] == "timing").any():
             notes.append("truth.csv has no contact time for any detected contact: no Δt.")
     return notes
+
+
+def _closing_ids(df: pd.DataFrame) -> list[str]:
+    """``log/finger`` of each row, with ``#k`` for closing k > 0."""
+    return [
+        f"{a}/{b}" + (f"#{int(k)}" if k else "")
+        for a, b, k in df[list(CLOSING_KEY)].itertuples(index=False, name=None)
+    ]
 
 
 def _cut(s: str, n: int = 300) -> str:

@@ -120,7 +120,7 @@ def render_index(
     summary : :data:`softcontact.report.metrics.SUMMARY` rows.
     per_log : :data:`softcontact.report.metrics.PER_LOG` rows.
     pictures : the summary pictures (relative paths); shown in their sections by file name.
-    traces : the trace plots, one per (log, finger).
+    traces : the trace plots, one per (log, finger, closing).
     files : (relative path, description) of the data files written beside index.html.
     notes : plain-text notes shown near the top (what could not be evaluated, and why).
     provenance : (key, value) pairs: pipeline, time, inputs, versions.
@@ -289,13 +289,14 @@ def render_index(
         parts.append("<p>No trace plot (none requested, or no traces in the estimates).</p>")
 
     # ---- per log
-    parts.append("<h2>Per log: estimate against label</h2>")
+    parts.append("<h2>Per closing: estimate against label</h2>")
     rows, classes = [], []
     for r in per_log.itertuples(index=False):
         rows.append(
             [
                 _e(r.log_id),
                 _e(r.finger),
+                _e(_fmt(r.closing)),
                 _e(r.verdict),
                 _e(_fmt(r.contact_detected)),
                 _e(_fmt(r.phalanx)),
@@ -325,6 +326,7 @@ def render_index(
             [
                 "log_id",
                 "finger",
+                "closing",
                 "verdict",
                 "contact",
                 "phalanx",

@@ -26,7 +26,14 @@ import pyarrow.parquet as pq
 from softcontact.config import PHALANGES
 from softcontact.errors import InputError
 from softcontact.io.partitions import partition_dir
-from softcontact.schema import CONTACTS, LABELS_COLUMNS, TRACES
+from softcontact.schema import (
+    CLOSING_COLUMNS,
+    CLOSING_KEY,
+    CONTACTS,
+    LABELS_COLUMNS,
+    TRACES,
+    TRACES_ADDED,
+)
 
 __all__ = [
     "CONTACTS_REQUIRED",
@@ -38,7 +45,10 @@ __all__ = [
 ]
 
 #: docs/formats.md's columns of contacts.parquet: a report cannot be made without them.
-CONTACTS_REQUIRED = tuple(CONTACTS.names[: CONTACTS.get_field_index("status") + 1])
+CONTACTS_REQUIRED = tuple(
+    c for c in CONTACTS.names[: CONTACTS.get_field_index("status") + 1] if c not in CLOSING_COLUMNS
+)
+
 
 _TRUE = {"true"}
 _FALSE = {"false"}
@@ -52,14 +62,16 @@ _FALSE = {"false"}
 def read_contacts(estimates: Path) -> pd.DataFrame:
     """Read ``ESTIMATES/contacts.parquet`` into a DataFrame with every CONTACTS column.
 
-    Missing optional columns (those beyond docs/formats.md) are added as nulls. Phalanx values
+    Missing optional columns (those beyond docs/formats.md) are added as nulls, and a missing
+    ``closing`` as 0 (estimates written before logs held several closings). Phalanx values
     ``none`` or empty are read as null (no call).
 
     Raises
     ------
     InputError
-        The file is missing or unreadable, a docs/formats.md column is missing, a (log_id, finger)
-        pair repeats, or a phalanx / dip_position value is not one of the allowed ones.
+        The file is missing or unreadable, a docs/formats.md column is missing, a (log_id,
+        finger, closing) key repeats, or a phalanx / dip_position value is not one of the
+        allowed ones.
     """
     path = Path(estimates) / "contacts.parquet"
     if not path.is_file():
@@ -72,6 +84,8 @@ def read_contacts(estimates: Path) -> pd.DataFrame:
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
     df = table.to_pandas()
+    if "closing" not in df.columns:  # estimates from before many closings per log
+        df["closing"] = 0
     for field in CONTACTS:
         if field.name not in df.columns:
             df[field.name] = None
@@ -83,12 +97,17 @@ def read_contacts(estimates: Path) -> pd.DataFrame:
         if bad.any():
             raise InputError(f"{path}: row {int(np.flatnonzero(bad)[0])}: empty {col}")
         df[col] = df[col].astype(str)
-    dup = df.duplicated(["log_id", "finger"], keep="first")
+    closing = pd.to_numeric(df["closing"], errors="coerce")
+    if closing.isna().any() or (closing < 0).any():
+        r = int(np.flatnonzero(closing.isna() | (closing < 0))[0])
+        raise InputError(f"{path}: row {r}: closing must be an integer >= 0")
+    df["closing"] = closing.astype(np.int64)
+    dup = df.duplicated(list(CLOSING_KEY), keep="first")
     if dup.any():
         r = int(np.flatnonzero(dup)[0])
         raise InputError(
-            f"{path}: row {r}: log_id {df.at[r, 'log_id']!r}, finger {df.at[r, 'finger']!r} "
-            "appears twice"
+            f"{path}: row {r}: log_id {df.at[r, 'log_id']!r}, finger {df.at[r, 'finger']!r}, "
+            f"closing {df.at[r, 'closing']} appears twice"
         )
     if df["contact_detected"].isna().any():
         r = int(np.flatnonzero(df["contact_detected"].isna())[0])
@@ -140,11 +159,14 @@ def read_labels(
     default_finger : finger id used for an empty ``finger`` cell.
     dip_boundary : fraction separating DIP position A (below) from B (at or above).
 
+    A label is of closing 0 of its log unless an optional ``closing`` column (0-based; empty:
+    0) says which closing it is.
+
     Returns
     -------
     DataFrame with columns ``line`` (1-based line number in the file), ``log_id``, ``finger``,
-    ``contact`` (bool), ``link`` (Int64, null when unknown or no contact), ``phalanx``
-    (``MCP``/``PIP``/``DIP``/``none``), ``position_fraction`` (float, NaN when unknown),
+    ``closing`` (int), ``contact`` (bool), ``link`` (Int64, null when unknown or no contact),
+    ``phalanx`` (``MCP``/``PIP``/``DIP``/``none``), ``position_fraction`` (float, NaN when unknown),
     ``dip_position`` (``A``/``B`` or None; derived from the fraction on the last link when the
     cell is empty).
 
@@ -153,8 +175,9 @@ def read_labels(
     InputError
         Missing column, empty log_id, contact not true/false, link not an integer in range,
         phalanx not MCP/PIP/DIP/none or inconsistent with the link or with contact, fraction
-        not a number in [0, 1], dip_position not A/B or inconsistent with the fraction, or a
-        (log_id, finger) pair given twice. The message names the file and the line.
+        not a number in [0, 1], dip_position not A/B or inconsistent with the fraction, closing
+        not an integer >= 0, or a (log_id, finger, closing) given twice. The message names the
+        file and the line.
     """
     path = Path(path)
     try:
@@ -184,7 +207,8 @@ def read_labels(
     dip_links = [k + 1 for k, p in enumerate(link_phalanx) if p == "DIP"]
     last_dip = dip_links[-1] if dip_links else None
     rows = []
-    seen: dict[tuple[str, str], int] = {}
+    seen: dict[tuple[str, str, int], int] = {}
+    closings = raw["closing"] if "closing" in raw.columns else pd.Series([""] * len(raw))
     for i, rec in enumerate(raw[list(LABELS_COLUMNS)].itertuples(index=False)):
         line = i + 2
         where = f"{path}: line {line}"
@@ -192,11 +216,12 @@ def read_labels(
         if not log_id:
             raise InputError(f"{where}: empty log_id")
         finger = finger or default_finger
-        key = (log_id, finger)
+        closing = _closing_cell(str(closings.iat[i]), where)
+        key = (log_id, finger, closing)
         if key in seen:
             raise InputError(
-                f"{where}: log_id {log_id!r}, finger {finger!r} already labelled on line "
-                f"{seen[key]}"
+                f"{where}: log_id {log_id!r}, finger {finger!r}, closing {closing} already "
+                f"labelled on line {seen[key]}"
             )
         seen[key] = line
         c = contact_s.lower()
@@ -266,13 +291,14 @@ def read_labels(
                         f"{where}: dip_position {dip} disagrees with position_fraction "
                         f"{frac:g} (A below {dip_boundary:g}, B at or above)"
                     )
-        rows.append((line, log_id, finger, contact, link, phalanx, frac, dip))
+        rows.append((line, log_id, finger, closing, contact, link, phalanx, frac, dip))
     out = pd.DataFrame(
         rows,
         columns=[
             "line",
             "log_id",
             "finger",
+            "closing",
             "contact",
             "link",
             "phalanx",
@@ -296,7 +322,8 @@ TRUTH_NUMERIC = ("t_contact_s", "ta_contact_nmm")
 def read_truth(path: Path) -> pd.DataFrame | None:
     """Read the simulator's ``truth.csv`` if it exists; None when it does not.
 
-    Only ``log_id``, ``finger``, the numeric columns ``t_contact_s`` and ``ta_contact_nmm``
+    Only ``log_id``, ``finger``, ``closing`` (optional, as in labels.csv), the numeric
+    columns ``t_contact_s`` and ``ta_contact_nmm``
     (each optional; empty cells are NaN) and ``contact_mode`` (optional; ``sliding`` or
     ``sticking``, empty: none) are used.
 
@@ -304,7 +331,7 @@ def read_truth(path: Path) -> pd.DataFrame | None:
     ------
     InputError
         The file exists but is unreadable, lacks log_id/finger, holds a non-numeric time or
-        torque, or repeats a (log_id, finger) pair.
+        torque, or repeats a (log_id, finger, closing).
     """
     path = Path(path)
     if not path.is_file():
@@ -317,10 +344,14 @@ def read_truth(path: Path) -> pd.DataFrame | None:
     for col in ("log_id", "finger"):
         if col not in raw.columns:
             raise InputError(f"{path}: missing column {col}")
+    closings = raw["closing"] if "closing" in raw.columns else pd.Series([""] * len(raw))
     out = pd.DataFrame(
         {
             "log_id": raw["log_id"].str.strip(),
             "finger": raw["finger"].str.strip(),
+            "closing": [
+                _closing_cell(str(c), f"{path}: line {i + 2}") for i, c in enumerate(closings)
+            ],
         }
     )
     for col in TRUTH_NUMERIC:
@@ -343,10 +374,13 @@ def read_truth(path: Path) -> pd.DataFrame | None:
                 f"{path}: line {i + 2}: contact_mode must be sliding or sticking, got {mode[i]!r}"
             )
     out["contact_mode"] = mode.where(mode != "", None) if mode is not None else None
-    dup = out.duplicated(["log_id", "finger"])
+    dup = out.duplicated(list(CLOSING_KEY))
     if dup.any():
         i = int(np.flatnonzero(dup)[0])
-        raise InputError(f"{path}: line {i + 2}: log_id {out.at[i, 'log_id']!r} appears twice")
+        raise InputError(
+            f"{path}: line {i + 2}: log_id {out.at[i, 'log_id']!r}, finger "
+            f"{out.at[i, 'finger']!r}, closing {out.at[i, 'closing']} appears twice"
+        )
     return out
 
 
@@ -367,8 +401,9 @@ def find_traces(estimates: Path, log_ids: Iterable[str]) -> dict[str, Path]:
     return found
 
 
-def read_trace(folder: Path, finger: str) -> pd.DataFrame:
-    """One finger's per-sample trace (TRACES columns), sorted by time.
+def read_trace(folder: Path, finger: str, closing: int = 0) -> pd.DataFrame:
+    """One closing's per-sample trace (TRACES columns), sorted by time; an older trace's
+    missing :data:`~softcontact.schema.TRACES_ADDED` column reads as closing 0.
 
     Raises
     ------
@@ -384,15 +419,34 @@ def read_trace(folder: Path, finger: str) -> pd.DataFrame:
             t = pq.read_table(f)
         except (OSError, pa.ArrowException) as exc:
             raise InputError(f"{f}: not a readable parquet file ({_first_line(exc)})") from None
+        for name in TRACES_ADDED:  # traces written before these columns existed
+            if name not in t.column_names:
+                fill = np.zeros(t.num_rows) if name == "closing" else np.full(t.num_rows, np.nan)
+                t = t.append_column(TRACES.field(name), pa.array(fill, TRACES.field(name).type))
         missing = [c for c in TRACES.names if c not in t.column_names]
         if missing:
             raise InputError(f"{f}: missing column(s) {', '.join(missing)}")
         parts.append(t.select(TRACES.names).to_pandas())
     df = pd.concat(parts, ignore_index=True)
-    df = df[df["finger"].astype(str) == finger]
+    df = df[(df["finger"].astype(str) == finger) & (df["closing"] == closing)]
     if df.empty:
-        raise InputError(f"{folder}: no trace rows for finger {finger!r}")
+        which = f"finger {finger!r}" + (f", closing {closing}" if closing else "")
+        raise InputError(f"{folder}: no trace rows for {which}")
     return df.sort_values("t_s", kind="stable").reset_index(drop=True)
+
+
+def _closing_cell(text: str, where: str) -> int:
+    """A ``closing`` cell of labels.csv or truth.csv: a 0-based integer, empty meaning 0."""
+    text = text.strip()
+    if not text:
+        return 0
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value == int(value) and value >= 0):
+        raise InputError(f"{where}: closing must be an integer >= 0, got {text!r}")
+    return int(value)
 
 
 def _opt_str(v: object) -> str | None:

@@ -3,8 +3,8 @@
 DataFrames in, DataFrames out; no file, no printing. Three steps:
 
 1. :func:`per_log_table` joins the estimates (contacts.parquet) with the labels (and the
-   simulator's truth, when there is one) into one row per (log_id, finger), with the model's
-   K_c at the labelled contact and a correct/wrong verdict per group.
+   simulator's truth, when there is one) into one row per (log_id, finger, closing), with
+   the model's K_c at the labelled contact and a correct/wrong verdict per group.
 2. :func:`summary_table` turns it into tidy rows ``section, group, metric, value, count, n,
    unit, definition`` (schema :data:`SUMMARY`).
 3. :func:`confusion_table` counts true against estimated phalanx (schema :data:`CONFUSION`).
@@ -45,6 +45,7 @@ import pandas as pd
 import pyarrow as pa
 
 from softcontact.model import FingerModel, kc_first_contact
+from softcontact.schema import CLOSING_KEY
 
 __all__ = [
     "CONFUSION",
@@ -84,11 +85,12 @@ CONFUSION = pa.schema(
 TRUE_CLASSES = ("MCP", "PIP", "DIP", "none")
 ESTIMATED_CLASSES = ("MCP", "PIP", "DIP", "none", "unclassified")
 
-#: per_log.parquet: estimates beside labels, one row per (log_id, finger).
+#: per_log.parquet: estimates beside labels, one row per (log_id, finger, closing).
 PER_LOG = pa.schema(
     [
         ("log_id", pa.string()),
         ("finger", pa.string()),
+        ("closing", pa.int64()),  # 0-based index of the closing in its log
         ("labelled", pa.bool_()),
         ("estimated", pa.bool_()),
         ("verdict", pa.string()),
@@ -243,7 +245,8 @@ def per_log_table(
     truth: pd.DataFrame | None,
     model: FingerModel,
 ) -> pd.DataFrame:
-    """Estimates beside labels, one row per (log_id, finger), columns of :data:`PER_LOG`.
+    """Estimates beside labels, one row per (log_id, finger, closing), columns of
+    :data:`PER_LOG`.
 
     Parameters
     ----------
@@ -258,7 +261,7 @@ def per_log_table(
     ``false alarm``, ``wrong phalanx``, ``unclassified``, ``wrong DIP position``,
     ``unlabelled`` or ``no estimate``.
     """
-    est = contacts[["log_id", "finger", *_EST_COLS]].copy()
+    est = contacts[[*CLOSING_KEY, *_EST_COLS]].copy()
     est["estimated"] = True
     if labels is not None:
         lab = labels.rename(
@@ -272,7 +275,7 @@ def per_log_table(
             }
         ).copy()
         lab["labelled"] = True
-        df = est.merge(lab, on=["log_id", "finger"], how="outer", sort=False)
+        df = est.merge(lab, on=list(CLOSING_KEY), how="outer", sort=False)
     else:
         df = est.copy()
         for col in ("label_line", "true_link"):
@@ -284,7 +287,7 @@ def per_log_table(
         df["labelled"] = False
     df["estimated"] = df["estimated"].fillna(False).astype(bool)
     df["labelled"] = df["labelled"].fillna(False).astype(bool)
-    df = df.sort_values(["log_id", "finger"], kind="stable").reset_index(drop=True)
+    df = df.sort_values(list(CLOSING_KEY), kind="stable").reset_index(drop=True)
 
     # model K_c at the label, with the measured contact torque
     true_link = pd.array(df["true_link"], dtype="Int64")
@@ -312,8 +315,8 @@ def per_log_table(
         )
         if "true_contact_mode" not in tr.columns:
             tr["true_contact_mode"] = None
-        cols = ["log_id", "finger", "true_t_contact_s", "true_ta_contact_nmm", "true_contact_mode"]
-        df = df.merge(tr[cols], on=["log_id", "finger"], how="left", sort=False)
+        cols = [*CLOSING_KEY, "true_t_contact_s", "true_ta_contact_nmm", "true_contact_mode"]
+        df = df.merge(tr[cols], on=list(CLOSING_KEY), how="left", sort=False)
     else:
         df["true_t_contact_s"] = np.nan
         df["true_ta_contact_nmm"] = np.nan

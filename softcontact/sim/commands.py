@@ -65,6 +65,7 @@ __all__ = [
     "plan_simulation",
     "run_simulate",
     "simulate_closing",
+    "simulate_grasps",
     "simulate_hand",
     "simulate_settings",
     "write_simulation",
@@ -443,6 +444,80 @@ def simulate_hand(
     return tuple(out)
 
 
+def _closing_and_opening(d: DriveSeries) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """T_a, θ_a and friction sign of a quasi-static closing (rest, closing, hold) followed
+    by its opening: the same samples backwards with the motor's friction reversed. The
+    frictionless quasi-static contact is elastic, so the finger opens along the path it
+    closed on and ends at rest."""
+    return (
+        np.r_[d.ta_nmm, d.ta_nmm[::-1]],
+        np.r_[d.theta_a_rad, d.theta_a_rad[::-1]],
+        np.r_[d.friction_sign, -d.friction_sign[::-1]],
+    )
+
+
+def simulate_grasps(
+    cfg: PipelineConfig,
+    grasps: Sequence[Sequence[Closing]],
+    *,
+    noise_a: float | None = None,
+    seed: int = 0,
+    sample_rate_hz: float | None = None,
+    time_origin: str | float = "power_on",
+    friction_current_a: float | None = None,
+    quantised: bool = True,
+) -> tuple[tuple[SimulatedLog, ...], tuple[tuple[ClosingTruth, ...], ...]]:
+    """One log of several grasps: each grasp closes (quasi-static, frictionless contact, no
+    lag), holds, opens back to rest (:func:`_closing_and_opening`) and rests, then the next
+    follows; every grasp names the same fingers in the same order.
+
+    Returns the log per finger (its ``truth`` that of the first grasp) and, per grasp, the
+    fingers' truths in the log's clock. Samples are uniform at the rate (no jitter).
+    """
+    if not grasps or not grasps[0]:
+        raise ModelError("no grasp to simulate")
+    names = [c.finger for c in grasps[0]]
+    if any([c.finger for c in g] != names for g in grasps) or len(set(names)) != len(names):
+        raise ModelError("every grasp of a log must name the same distinct fingers")
+    sim, model = cfg.simulate, FingerModel.from_config(cfg.finger)
+    sensor = _sensor(cfg, noise_a, friction_current_a, None, None, None)
+    fx = _Effects(lag_s=0.0, mu=0.0, opening=True)
+    rate = sim.sample_rate_hz if sample_rate_hz is None else float(sample_rate_hz)
+    theta_target = float(actuator_angle(model, sim.final_ta_nmm))
+    sign_v = 0.25 * cfg.ingest.rest_velocity_rad_s
+    rng = np.random.default_rng(seed)
+    t0 = _clock(rng, time_origin)
+    phi0 = [float(rng.uniform(-400.0, 400.0)) for _ in names]
+    series: list[list[tuple[FloatArray, ...]]] = [[] for _ in names]
+    truths, start = [], 0
+    for g in grasps:
+        plans = [_plan_finger(cfg, model, sensor, c, theta_target) for c in g]
+        duration = sim.rest_s + max(p[4] for p in plans) + sim.hold_s
+        n = int(np.floor(duration * rate)) + 1
+        if (start + 2 * n) > MAX_SIM_SAMPLES:
+            raise ConfigError(
+                f"the grasps exceed {MAX_SIM_SAMPLES} samples", key="simulate.sample_rate_hz"
+            )
+        t_rel = np.arange(n) / rate
+        row = []
+        for f, (c, obj, curve, path, _) in enumerate(plans):
+            d = _quasi_static_drive(sim, sensor, c, curve, t_rel, theta_target, sign_v)
+            series[f].append(_closing_and_opening(d))
+            row.append(
+                _truth(cfg, model, sensor, c, obj, curve, path, d, None, fx, rate,
+                       t0 + start / rate, phi0[f])
+            )  # fmt: skip
+        truths.append(tuple(row))
+        start += 2 * n
+    t = t0 + np.arange(start) / rate
+    logs = []
+    for f, name in enumerate(names):
+        ta, th, sg = (np.concatenate([s[k] for s in series[f]]) for k in range(3))
+        cur, pos = sensor.log(ta, th, sg, phi0_rad=phi0[f], rng=rng, quantised=quantised, t_s=t)
+        logs.append(SimulatedLog(name, t, cur, pos, ta, th, truths[0][f]))
+    return tuple(logs), tuple(truths)
+
+
 def _truth(cfg, model, sensor, c, obj, curve, path, d, p, fx, rate, t0, phi0) -> ClosingTruth:
     contact, link, frac, mode, kc, kc0 = _contact_truth(model, c, d, p, fx)
     if contact:
@@ -556,6 +631,9 @@ class LogPlan:
     jitter_s: float | None = None
     #: This log's motor friction current while closing, A (None: the actuator's).
     friction_current_a: float | None = None
+    #: The grasps after the first (``closings``), each one closing per finger: the log
+    #: then holds every grasp in turn, each opening back to rest (:func:`simulate_grasps`).
+    later_grasps: tuple[tuple[Closing, ...], ...] = ()
 
 
 def _finger_names(cfg: PipelineConfig, k: int) -> list[str]:
@@ -633,24 +711,26 @@ def plan_simulation(
     fingers: int = 1,
     first_index: int = 1,
     prefix: str | None = None,
+    grasps: int = 1,
 ) -> list[LogPlan]:
     """The default mix of ``n`` logs (deterministic for a seed).
 
     All links, DIP contacts near A (≈0.4) and B (≈0.8), about 15 % closings without contact,
     contact torques 14–21 N·mm, radii 3–25 mm, both drives alternating; ``fmt`` ``mixed``
-    cycles CSV, MCAP-ROS 2 and MCAP-JSON.
+    cycles CSV, MCAP-ROS 2 and MCAP-JSON. ``grasps`` > 1 puts that many closings of each
+    finger into every log, drawn from the same mix (one grasp gives the same plans as ever).
     """
     if fmt not in (*FORMATS, "mixed"):
         raise UsageError(f"unknown format {fmt!r}; expected csv, mcap, json or mixed")
-    if n < 1 or fingers < 1:
-        raise UsageError("--n and --fingers must be at least 1")
+    if n < 1 or fingers < 1 or grasps < 1:
+        raise UsageError("--n, --fingers and --grasps must be at least 1")
     model = FingerModel.from_config(cfg.finger)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x51C0]))
     last = int(model.links_of("DIP").max()) if model.links_of("DIP").size else model.n_joints
     cycle: list[Any] = [f"{last}A", f"{last}B"] + [
         j for j in range(1, model.n_joints + 1) if j != last
     ]
-    total = n * fingers
+    total = n * fingers * grasps
     n_none = round(0.15 * total)
     kinds: list[Any] = [None] * n_none + [cycle[k % len(cycle)] for k in range(total - n_none)]
     order = rng.permutation(total)
@@ -661,11 +741,17 @@ def plan_simulation(
     plans = []
     i_f, spread = cfg.actuator.friction_current_a, cfg.simulate.friction_spread
     for k in range(n):
-        drive = DRIVES[k % 2]
-        closings = tuple(
-            _draw_closing(cfg, model, rng, kinds[k * fingers + f], names[f], drive)
-            for f in range(fingers)
-        )
+        each = [
+            tuple(
+                _draw_closing(
+                    cfg, model, rng, kinds[(g * n + k) * fingers + f], names[f],
+                    DRIVES[(k + g) % 2],
+                )
+                for f in range(fingers)
+            )
+            for g in range(grasps)
+        ]  # fmt: skip
+        closings = each[0]
         idx = first_index + k
         plans.append(
             LogPlan(
@@ -675,6 +761,7 @@ def plan_simulation(
                 seed=int(np.random.SeedSequence([seed, idx]).generate_state(1)[0]),
                 time_origin="epoch" if k % 3 == 2 else "power_on",
                 friction_current_a=_draw_friction(i_f, spread, seed, idx),
+                later_grasps=tuple(each[1:]),
             )
         )
     return plans
@@ -779,6 +866,36 @@ def _write_calibration(cfg: PipelineConfig, stage: Path, noise_a: float | None, 
     return n
 
 
+def _simulate_plan(
+    cfg: PipelineConfig, stage: Path, plan: LogPlan, noise_a: float | None
+) -> tuple[tuple[ClosingTruth, ...], ...]:
+    """Simulate one plan, write its log into ``stage/logs``; the truths, per grasp."""
+    if plan.later_grasps:
+        logs, truths = simulate_grasps(
+            cfg,
+            (plan.closings, *plan.later_grasps),
+            noise_a=noise_a,
+            seed=plan.seed,
+            time_origin=plan.time_origin,
+            sample_rate_hz=plan.sample_rate_hz,
+            friction_current_a=plan.friction_current_a,
+        )
+    else:
+        logs = simulate_hand(
+            cfg,
+            plan.closings,
+            noise_a=noise_a,
+            seed=plan.seed,
+            time_origin=plan.time_origin,
+            sample_rate_hz=plan.sample_rate_hz,
+            jitter_s=plan.jitter_s,
+            friction_current_a=plan.friction_current_a,
+        )
+        truths = (tuple(lg.truth for lg in logs),)
+    _write_log(stage / "logs" / f"{plan.log_id}{FORMATS[plan.fmt]}", plan, logs, cfg)
+    return truths
+
+
 def write_simulation(
     cfg: PipelineConfig,
     out: Path,
@@ -816,23 +933,12 @@ def write_simulation(
     with staged(out) as stage:
         (stage / "logs").mkdir()
         for plan in progress.track(plans, total=len(plans), description="simulate"):
-            logs = simulate_hand(
-                cfg,
-                plan.closings,
-                noise_a=noise_a,
-                seed=plan.seed,
-                time_origin=plan.time_origin,
-                sample_rate_hz=plan.sample_rate_hz,
-                jitter_s=plan.jitter_s,
-                friction_current_a=plan.friction_current_a,
-            )
-            _write_log(stage / "logs" / f"{plan.log_id}{FORMATS[plan.fmt]}", plan, logs, cfg)
+            truths = _simulate_plan(cfg, stage, plan, noise_a)
             counts[plan.fmt] += 1
-            for lg in logs:
-                t = lg.truth
-                n_contact += int(t.contact)
-                labels.append(
-                    {
+            for j, grasp in enumerate(truths):
+                for t in grasp:
+                    n_contact += int(t.contact)
+                    label = {
                         "log_id": plan.log_id,
                         "finger": t.finger,
                         "contact": t.contact,
@@ -841,8 +947,11 @@ def write_simulation(
                         "position_fraction": t.position_fraction,
                         "dip_position": t.dip_position,
                     }
-                )
-                truth.append(_truth_row(plan.log_id, plan.fmt, t))
+                    row = _truth_row(plan.log_id, plan.fmt, t)
+                    if plan.later_grasps:
+                        label["closing"] = row["closing"] = j
+                    labels.append(label)
+                    truth.append(row)
         write_labels(stage / "labels.csv", labels)
         write_truth(stage / "truth.csv", truth)
         n_cal = _write_calibration(cfg, stage, noise_a, seed=seed)
@@ -902,10 +1011,12 @@ def run_simulate(
     fmt: str,
     noise_ma: float | None,
     fingers: int,
+    grasps: int = 1,
     **effects: Any,
 ) -> CommandResult:
     """``softcontact simulate``: ``n`` logs of the default mix into ``out`` (see
-    :func:`plan_simulation`); ``noise_ma`` overrides the pipeline's current noise (mA).
+    :func:`plan_simulation`), each with ``grasps`` closings per finger; ``noise_ma``
+    overrides the pipeline's current noise (mA).
 
     ``effects`` override ``[simulate]`` keys (:func:`simulate_settings`): ``lag_s``,
     ``contact_friction``, ``friction_spread``, ``finger_spread``, ``coloured_noise_a``,
@@ -919,9 +1030,11 @@ def run_simulate(
     if cfg.simulate.finger_spread > 0:
         rng = np.random.default_rng(np.random.SeedSequence([seed, 0xF1A6]))
         cfg = draw_finger(cfg, cfg.simulate.finger_spread, rng)
-    plans = plan_simulation(cfg, n=n, seed=seed, fmt=fmt, fingers=fingers)
+    if grasps > 1 and (cfg.simulate.lag_s > 0 or cfg.simulate.contact_friction > 0):
+        raise UsageError("--grasps simulates the quasi-static finger; drop --lag-ms and --mu")
+    plans = plan_simulation(cfg, n=n, seed=seed, fmt=fmt, fingers=fingers, grasps=grasps)
     summary = write_simulation(cfg, Path(out), plans, noise_a=noise_a, seed=seed)
-    summary.update({"seed": seed, "fingers": fingers, "pipeline": cfg.name})
+    summary.update({"seed": seed, "fingers": fingers, "grasps": grasps, "pipeline": cfg.name})
     f = summary["formats"]
     text = (
         f"simulated {summary['logs']} logs ({summary['closings']} closings, "

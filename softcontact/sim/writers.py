@@ -306,14 +306,24 @@ def _write_table(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str,
     return path
 
 
+def _with_closing(columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> Sequence[str]:
+    """``columns`` with ``closing`` after ``finger`` when a row names its closing (a log with
+    several grasps); unchanged otherwise."""
+    if not any("closing" in r for r in rows):
+        return columns
+    k = list(columns).index("finger") + 1
+    return (*columns[:k], "closing", *columns[k:])
+
+
 def write_labels(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
-    """Write ``labels.csv`` (docs/formats.md): one row per (log, finger), columns
-    :data:`softcontact.schema.LABELS_COLUMNS`; ``contact`` true/false, ``link`` empty and
-    ``phalanx`` ``none`` without contact, ``dip_position`` only on the DIP link."""
-    return _write_table(Path(path), LABELS_COLUMNS, rows)
+    """Write ``labels.csv`` (docs/formats.md): one row per (log, finger[, closing]), columns
+    :data:`softcontact.schema.LABELS_COLUMNS` (and ``closing`` when rows name it);
+    ``contact`` true/false, ``link`` empty and ``phalanx`` ``none`` without contact,
+    ``dip_position`` only on the DIP link."""
+    return _write_table(Path(path), _with_closing(LABELS_COLUMNS, rows), rows)
 
 
 def write_truth(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     """Write ``truth.csv``: the labels plus what else the simulator knows
-    (:data:`TRUTH_COLUMNS`; times in the log's own clock)."""
-    return _write_table(Path(path), TRUTH_COLUMNS, rows)
+    (:data:`TRUTH_COLUMNS`, and ``closing`` when rows name it; times in the log's clock)."""
+    return _write_table(Path(path), _with_closing(TRUTH_COLUMNS, rows), rows)

@@ -102,6 +102,7 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
                 {
                     "log_id": [c.log_id] * tt.size,
                     "finger": [c.finger] * tt.size,
+                    "closing": [0] * tt.size,
                     "t_s": tt,
                     "ta_nmm": ta,
                     "theta_a_rad": th,
@@ -129,6 +130,9 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
         vals = {
             "log_id": c.log_id,
             "finger": c.finger,
+            "closing": 0,
+            "t_start_s": float(tt[0]),
+            "t_end_s": float(tt[-1]),
             "contact_detected": bool(detected),
             "t_contact_s": t_est,
             "ta_contact_nmm": ta_c,

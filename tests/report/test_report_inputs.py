@@ -145,7 +145,9 @@ def test_contacts_bad_phalanx_and_duplicates(folder, tmp_path):
     with pytest.raises(InputError, match="row 2: phalanx must be one of MCP, PIP, DIP"):
         read_contacts(tmp_path)
     pq.write_table(pa.concat_tables([t, t.slice(0, 1)]), tmp_path / "contacts.parquet")
-    with pytest.raises(InputError, match="row 11: log_id 'c01', finger 'index' appears twice"):
+    with pytest.raises(
+        InputError, match="row 11: log_id 'c01', finger 'index', closing 0 appears twice"
+    ):
         read_contacts(tmp_path)
 
 

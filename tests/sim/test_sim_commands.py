@@ -165,3 +165,34 @@ def test_cli_simulate(tmp_path):
     assert summary["logs"] == 1
     d = pd.read_csv(out / "logs" / "closing_001.csv", comment="#")
     assert np.all(np.isfinite(d.to_numpy()))
+
+
+def test_grasps_write_several_closings_per_log_with_labels_per_closing(tmp_path, sim_cfg):
+    out = tmp_path / "g"
+    res = run_simulate(sim_cfg, out, n=2, seed=4, fmt="mixed", noise_ma=None, fingers=1, grasps=3)
+    assert res.summary["logs"] == 2 and res.summary["closings"] == 6
+    lab = pd.read_csv(out / "labels.csv", dtype=str, keep_default_na=False)
+    assert list(lab.columns[:3]) == ["log_id", "finger", "closing"]
+    assert lab.groupby("log_id")["closing"].apply(list).tolist() == [["0", "1", "2"]] * 2
+    truth = pd.read_csv(out / "truth.csv")
+    for _, g in truth.groupby("log_id"):
+        t = g["t_contact_s"].dropna().to_numpy()
+        assert np.all(np.diff(t) > 1.0)  # the grasps follow one another
+    again = tmp_path / "g2"
+    run_simulate(sim_cfg, again, n=2, seed=4, fmt="mixed", noise_ma=None, fingers=1, grasps=3)
+    assert _digest(out / "logs") == _digest(again / "logs")
+
+
+def test_one_grasp_plans_as_before(sim_cfg):
+    assert plan_simulation(sim_cfg, n=5, seed=1, fmt="mixed") == plan_simulation(
+        sim_cfg, n=5, seed=1, fmt="mixed", grasps=1
+    )
+    assert all(not p.later_grasps for p in plan_simulation(sim_cfg, n=5, seed=1, fmt="csv"))
+
+
+def test_grasps_refuse_the_damped_finger(tmp_path, sim_cfg):
+    with pytest.raises(UsageError, match="--grasps"):
+        run_simulate(
+            sim_cfg, tmp_path / "o", n=1, seed=0, fmt="csv", noise_ma=None, fingers=1,
+            grasps=2, lag_s=0.05,
+        )  # fmt: skip
