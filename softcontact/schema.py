@@ -122,14 +122,16 @@ CONTACTS = pa.schema(
 )
 
 #: ESTIMATES/traces/<partition>/: what the estimate used, per sample. Traces written before
-#: ``closing`` existed read as closing 0.
-TRACES_ADDED = ("closing",)
+#: ``closing``, ``current_a`` and ``motor_position_rad`` existed read as closing 0 and NaN.
+TRACES_ADDED = ("closing", "current_a", "motor_position_rad")
 TRACES = pa.schema(
     [
         ("log_id", pa.string()),
         ("finger", pa.string()),
         ("closing", pa.int64()),  # the closing whose segment holds the sample
         ("t_s", pa.float64()),
+        ("current_a", pa.float64()),  # the motor current as logged (A)
+        ("motor_position_rad", pa.float64()),  # the motor angle as logged (rad, motor side)
         ("ta_nmm", pa.float64()),
         ("theta_a_rad", pa.float64()),
         ("ka_nmm_per_rad", pa.float64()),  # secant system stiffness T_a/θ_a (Eq. 15)

@@ -352,6 +352,8 @@ def _trace_table(sub: pa.Table, log_id: str, finger: str, c: ClosingResult) -> p
             "finger": pa.array([finger] * n, pa.string()),
             "closing": pa.array(np.full(n, c.closing, dtype=np.int64)),
             "t_s": sub.column("t_s"),
+            "current_a": sub.column("current_a"),
+            "motor_position_rad": sub.column("motor_position_rad"),
             "ta_nmm": sub.column("ta_nmm"),
             "theta_a_rad": sub.column("theta_a_rad"),
             "ka_nmm_per_rad": pa.array(tr["ka_nmm_per_rad"], pa.float64(), from_pandas=True),

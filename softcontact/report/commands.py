@@ -287,6 +287,7 @@ def _report(
         if chosen:
             (stage / "traces").mkdir()
         used_names: set[str] = set()
+        log_starts = _log_starts(contacts)
         for i in progress.track(chosen, total=len(chosen), description="report: traces"):
             row = per_log.loc[i]
             closing = int(row["closing"])
@@ -302,6 +303,7 @@ def _report(
                 model,
                 stage / "traces" / name,
                 kc_window_nmm=cfg.estimate.kc_window_nmm,
+                t0_s=log_starts.get((str(row["log_id"]), str(row["finger"]))),
             )
             trace_pics.append(
                 html_mod.Picture(
@@ -366,6 +368,13 @@ def _check_out(out: Path, estimates: Path, labels: Path | None) -> None:
 def _write_parquet(df: pd.DataFrame, schema: pa.Schema, path: Path) -> None:
     table = pa.Table.from_pandas(df[schema.names], schema=schema, preserve_index=False)
     pq.write_table(table, path)
+
+
+def _log_starts(contacts: pd.DataFrame) -> dict[tuple[str, str], float]:
+    """Each (log, finger)'s first sample (s): the earliest start of its closings."""
+    t = pd.to_numeric(contacts["t_start_s"], errors="coerce")
+    first = t.groupby([contacts["log_id"], contacts["finger"]]).min()
+    return {k: float(v) for k, v in first.items() if math.isfinite(v)}
 
 
 def _closing_title(row: Any) -> str:

@@ -43,6 +43,9 @@ figure { margin: 0.8em 0; } figure img { max-width: 100%; border: 1px solid #ddd
 figcaption { font-size: 0.85em; color: #555; }
 .gallery figure { display: inline-block; width: 48%; vertical-align: top; margin-right: 1%; }
 .prov { font-size: 0.85em; color: #555; }
+.wide { max-width: 100%; overflow-x: auto; }
+table.per { font-size: 0.8em; } table.per th, table.per td { padding: 0.2em 0.4em; }
+table.per td { overflow-wrap: anywhere; max-width: 16em; }
 """
 
 
@@ -66,6 +69,22 @@ def _fmt(v: object, unit: str = "") -> str:
             return f"{100 * v:.1f} %"
         return f"{v:.4g}"
     return str(v)
+
+
+def _call(contact: object, phalanx: object, link: object, fraction: object, dip: object) -> str:
+    """One cell for a contact call or label: ``DIP B · link 7 · 0.8``, ``no contact``, or
+    ``–`` when there is none."""
+    if contact is None or contact is pd.NA or (isinstance(contact, float) and math.isnan(contact)):
+        return "–"
+    if not bool(contact):
+        return "no contact"
+    head = " ".join(_fmt(v) for v in (phalanx, dip) if _fmt(v) not in ("–", "none"))
+    bits = [head or "contact"]
+    if _fmt(link) != "–":
+        bits.append(f"link {_fmt(link)}")
+    if _fmt(fraction) != "–":
+        bits.append(f"{float(fraction):.2f}")  # type: ignore[arg-type]
+    return " · ".join(bits)
 
 
 def _table(
@@ -288,7 +307,7 @@ def render_index(
     else:
         parts.append("<p>No trace plot (none requested, or no traces in the estimates).</p>")
 
-    # ---- per log
+    # ---- per closing: 13 columns (the call and the label each in one cell) fit 1280 px
     parts.append("<h2>Per closing: estimate against label</h2>")
     rows, classes = [], []
     for r in per_log.itertuples(index=False):
@@ -298,57 +317,33 @@ def render_index(
                 _e(r.finger),
                 _e(_fmt(r.closing)),
                 _e(r.verdict),
-                _e(_fmt(r.contact_detected)),
-                _e(_fmt(r.phalanx)),
-                _e(_fmt(r.link)),
-                _e(_fmt(r.position_fraction)),
-                _e(_fmt(r.dip_position)),
+                _e(_call(r.contact_detected, r.phalanx, r.link, r.position_fraction,
+                         r.dip_position)),
                 _e(_fmt(r.kc_measured_nmm_per_rad)),
                 _e(_fmt(r.ta_contact_nmm)),
                 _e(_fmt(r.confidence)),
                 _e(_fmt(r.contact_mode)),
                 _e(_fmt(r.status)),
-                _e(_fmt(r.true_contact)),
-                _e(_fmt(r.true_phalanx)),
-                _e(_fmt(r.true_link)),
-                _e(_fmt(r.true_position_fraction)),
-                _e(_fmt(r.true_dip_position)),
+                _e(_call(r.true_contact, r.true_phalanx, r.true_link, r.true_position_fraction,
+                         r.true_dip_position)),
                 _e(_fmt(r.kc_label_model_nmm_per_rad)),
                 _e(_fmt(r.dt_contact_s)),
             ]
-        )
+        )  # fmt: skip
         v = str(r.verdict)
         classes.append(
             "" if v == "correct" else ("none" if v in ("unlabelled", "no estimate") else "bad")
         )
+    headers = [
+        "log_id", "finger", "closing", "verdict", "estimate", "K_c (N·mm/rad)", "T_a,c (N·mm)",
+        "confidence", "contact mode", "status", "label", "model K_c at label", "Δt (s)",
+    ]  # fmt: skip
+    parts.append('<div class="wide">')
+    parts.append(_table(headers, rows, row_classes=classes, cls="per"))
+    parts.append("</div>")
     parts.append(
-        _table(
-            [
-                "log_id",
-                "finger",
-                "closing",
-                "verdict",
-                "contact",
-                "phalanx",
-                "link",
-                "fraction",
-                "DIP",
-                "K_c",
-                "T_a,c (N·mm)",
-                "confidence",
-                "contact mode",
-                "status",
-                "label contact",
-                "label phalanx",
-                "label link",
-                "label fraction",
-                "label DIP",
-                "model K_c at label",
-                "Δt (s)",
-            ],
-            rows,
-            row_classes=classes,
-        )
+        '<p class="prov">estimate and label: phalanx, link, fraction along the link and DIP '
+        "position (A/B); every column is in per_log.parquet.</p>"
     )
 
     # ---- files and provenance

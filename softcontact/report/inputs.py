@@ -403,7 +403,7 @@ def find_traces(estimates: Path, log_ids: Iterable[str]) -> dict[str, Path]:
 
 def read_trace(folder: Path, finger: str, closing: int = 0) -> pd.DataFrame:
     """One closing's per-sample trace (TRACES columns), sorted by time; an older trace's
-    missing :data:`~softcontact.schema.TRACES_ADDED` column reads as closing 0.
+    missing :data:`~softcontact.schema.TRACES_ADDED` columns read as closing 0 and NaN.
 
     Raises
     ------

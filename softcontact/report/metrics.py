@@ -115,6 +115,7 @@ PER_LOG = pa.schema(
         ("contact_mode", pa.string()),
         ("status", pa.string()),
         ("message", pa.string()),
+        ("gain_correction", pa.float64()),  # measured / model preshaping stiffness
         ("kc_label_model_nmm_per_rad", pa.float64()),  # the model at the label (this report)
         ("kc_error_nmm_per_rad", pa.float64()),  # measured − label model
         ("true_t_contact_s", pa.float64()),
@@ -144,6 +145,7 @@ _EST_COLS = (
     "contact_mode",
     "status",
     "message",
+    "gain_correction",
 )
 
 DEFINITIONS = {

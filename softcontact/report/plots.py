@@ -15,6 +15,7 @@ Each function takes tables and writes one PNG to the path it is given; nothing e
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -358,6 +359,41 @@ def _decimate(n: int, keep: int | None) -> np.ndarray:
     return idx
 
 
+@dataclass(frozen=True)
+class _ContactMark:
+    """The detected contact in the units of the plotted trace: the trace's own θ_a and T_a
+    at ``t_contact_s`` (so the star sits on the curve), and the K_c slopes multiplied back
+    by the gain correction (the trace's T_a is not divided by it; the stated K_c is)."""
+
+    t_s: float
+    theta_rad: float
+    ta_nmm: float
+    gain: float
+    kc_meas: float
+    kc_model: float
+    kc_model_src: str
+
+    @classmethod
+    def of(cls, trace: pd.DataFrame, row: pd.Series) -> _ContactMark | None:
+        t_c = _f(row.get("t_contact_s"))
+        t = trace["t_s"].to_numpy(dtype=float)
+        if not (math.isfinite(t_c) and t.size and t[0] <= t_c <= t[-1]):
+            return None
+        g = _f(row.get("gain_correction"))
+        kc_model, src = _f(row.get("kc_label_model_nmm_per_rad")), "model at label"
+        if not math.isfinite(kc_model):
+            kc_model, src = _f(row.get("kc_model_nmm_per_rad")), "model at estimate"
+        return cls(
+            t_s=t_c,
+            theta_rad=float(np.interp(t_c, t, trace["theta_a_rad"].to_numpy(dtype=float))),
+            ta_nmm=float(np.interp(t_c, t, trace["ta_nmm"].to_numpy(dtype=float))),
+            gain=g if math.isfinite(g) and g > 0 else 1.0,
+            kc_meas=_f(row.get("kc_measured_nmm_per_rad")),
+            kc_model=kc_model,
+            kc_model_src=src,
+        )
+
+
 def plot_trace(
     trace: pd.DataFrame,
     row: pd.Series,
@@ -365,43 +401,51 @@ def plot_trace(
     path: Path,
     *,
     kc_window_nmm: float,
+    t0_s: float | None = None,
 ) -> None:
-    """Fig. 11 for one (log, finger): T_a and K_a against θ_a (left) and time (right).
+    """Fig. 11 for one closing: T_a and K_a against θ_a (left) and time (right), and the
+    logged motor current and position against time (bottom).
 
     Parameters
     ----------
-    trace : TRACES rows of this finger, sorted by ``t_s``.
-    row : this log's :func:`~softcontact.report.metrics.per_log_table` row (estimate and label).
+    trace : TRACES rows of this closing, sorted by ``t_s``.
+    row : this closing's :func:`~softcontact.report.metrics.per_log_table` row.
     model : the finger, for the free-closing curve θ_a(T_a) (Eq. 14) and K_a = T_a/θ_a (Eq. 15);
         on the time axes the free curve is T_a,free(θ_a(t)).
     path : PNG to write.
     kc_window_nmm : the estimator's ΔT_a after contact; the measured K_c is drawn over it.
+    t0_s : the log's first sample (s, its clock): time axes start there (default: the
+        trace's first sample).
     """
     t = trace["t_s"].to_numpy(dtype=float)
+    t0 = t0_s if t0_s is not None and math.isfinite(t0_s) else (float(t[0]) if t.size else 0.0)
+    mark = _ContactMark.of(trace, row)
+    keep = int(np.argmin(np.abs(t - mark.t_s))) if mark is not None else None
+    idx = _decimate(t.size, keep)
+    fig = Figure(figsize=(11.0, 10.0))
+    axes = fig.subplots(3, 2)
+    inset = _trace_curves(axes, trace, model, idx, t - t0, mark)
+    if mark is not None:
+        _trace_contact(axes, inset, mark, kc_window_nmm, t0)
+    _raw_panels(axes[2], trace, idx, t - t0)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    axes[0, 1].legend(fontsize=7, loc="upper left")
+    fig.suptitle(_trace_title(row), fontsize=10)
+    # fixed margins: tight_layout costs a full extra draw per trace
+    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.055, top=0.95, wspace=0.2, hspace=0.3)
+    _save(fig, path)
+
+
+def _trace_curves(axes, trace: pd.DataFrame, model: FingerModel, idx, tt, mark):
+    """The model's free closing and the measured T_a and K_a, coloured by segment; the
+    inset around the contact (returned, or None)."""
+    (a_ta_th, a_ta_t), (a_ka_th, a_ka_t) = axes[0], axes[1]
     ta = trace["ta_nmm"].to_numpy(dtype=float)
     th = trace["theta_a_rad"].to_numpy(dtype=float)
     ka = trace["ka_nmm_per_rad"].to_numpy(dtype=float)
     seg = trace["segment"].astype(str).to_numpy()
-    t0 = float(t[0]) if t.size else 0.0
-    tt = t - t0
-
-    t_c = _f(row.get("t_contact_s"))
-    ta_c = _f(row.get("ta_contact_nmm"))
-    th_c = _f(row.get("theta_a_contact_rad"))
-    kc_meas = _f(row.get("kc_measured_nmm_per_rad"))
-    kc_model = _f(row.get("kc_label_model_nmm_per_rad"))
-    kc_model_src = "model at label"
-    if not math.isfinite(kc_model):
-        kc_model = _f(row.get("kc_model_nmm_per_rad"))
-        kc_model_src = "model at estimate"
-    keep = int(np.argmin(np.abs(t - t_c))) if math.isfinite(t_c) and t.size else None
-    idx = _decimate(t.size, keep)
-
-    fig = Figure(figsize=(11.0, 7.4))
-    axes = fig.subplots(2, 2)
-    (a_ta_th, a_ta_t), (a_ka_th, a_ka_t) = axes
-
-    # model free curve
     ta_max = float(np.nanmax(ta)) if np.isfinite(ta).any() else 20.0
     grid = np.linspace(0.0, max(ta_max, 1.0) * 1.02, 400)
     th_free = actuator_angle(model, grid)
@@ -414,14 +458,11 @@ def plot_trace(
     free_t_kw = {**free_kw, "zorder": 1, "label": "model, free closing at θ_a(t)"}
     a_ta_t.plot(tt[idx], ta_free_t, **free_t_kw)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ka_free_t = np.where(th[idx] > 1e-3, ta_free_t / th[idx], np.nan)
-    a_ka_t.plot(tt[idx], ka_free_t, **free_t_kw)
-
-    # measured, coloured by segment
+        a_ka_t.plot(tt[idx], np.where(th[idx] > 1e-3, ta_free_t / th[idx], np.nan), **free_t_kw)
     inset = None
-    zoom = math.isfinite(th_c) and math.isfinite(ta_c) and math.isfinite(kc_meas) and kc_meas > 0
-    if zoom:
-        inset = a_ta_th.inset_axes((0.56, 0.06, 0.42, 0.42))
+    if mark is not None and math.isfinite(mark.kc_meas) and mark.kc_meas > 0:
+        # upper left, where the free curve leaves room (it rises steeply, then flattens)
+        inset = a_ta_th.inset_axes((0.1, 0.5, 0.38, 0.4))
         inset.plot(th_free, grid, color="black", lw=1.0, ls="--", zorder=1)
     for name, colour in SEGMENT_COLOURS.items():
         s = idx[seg[idx] == name]
@@ -437,50 +478,14 @@ def plot_trace(
             inset.scatter(th[s], ta[s], **kw)
         for ax in (a_ta_th, a_ta_t):
             ax.plot([], [], "o", ms=4, color=colour, label=name)
+    _trace_limits(axes, ta, th, ka, seg, ka_free, grid)
+    return inset
 
-    # contact instant and K_c
-    if math.isfinite(th_c) and math.isfinite(ta_c):
-        mk = {"marker": "*", "s": 160, "color": "#CC79A7", "edgecolor": "black", "zorder": 5}
-        a_ta_th.scatter([th_c], [ta_c], **mk)
-        a_ta_th.plot([], [], "*", ms=11, color="#CC79A7", mec="black", label="detected contact")
-        if th_c > 0:
-            a_ka_th.scatter([th_c], [ta_c / th_c], **mk)
-        for ax in (a_ta_th, a_ka_th):
-            ax.axvline(th_c, color="#CC79A7", lw=1, ls=":")
-        dta = np.array([0.0, kc_window_nmm])
-        targets = [a_ta_th] + ([inset] if inset is not None else [])
-        for k, ax in enumerate(targets):
-            if math.isfinite(kc_meas) and kc_meas > 0:
-                ax.plot(
-                    th_c + dta / kc_meas,
-                    ta_c + dta,
-                    color="#CC79A7",
-                    lw=3,
-                    zorder=4,
-                    label=f"measured K_c = {kc_meas:.2f} N·mm/rad" if k == 0 else None,
-                )
-            if math.isfinite(kc_model) and kc_model > 0:
-                ax.plot(
-                    th_c + dta / kc_model,
-                    ta_c + dta,
-                    color="black",
-                    lw=1.5,
-                    ls="-.",
-                    zorder=4,
-                    label=f"{kc_model_src}: K_c = {kc_model:.2f}" if k == 0 else None,
-                )
-        if inset is not None:
-            inset.scatter([th_c], [ta_c], **{**mk, "s": 90})
-            span = max(kc_window_nmm / kc_meas, 0.02)
-            inset.set_xlim(th_c - 1.2 * span, th_c + 2.2 * span)
-            inset.set_ylim(ta_c - 1.2 * kc_window_nmm, ta_c + 2.2 * kc_window_nmm)
-            inset.tick_params(labelsize=7)
-            inset.set_title("around the contact", fontsize=7)
-            inset.grid(alpha=0.3)
-    if math.isfinite(t_c):
-        for ax in (a_ta_t, a_ka_t):
-            ax.axvline(t_c - t0, color="#CC79A7", lw=1.2, ls=":", label="detected contact")
 
+def _trace_limits(axes, ta, th, ka, seg, ka_free, grid) -> None:
+    """Axis scales, limits and labels of the four T_a/K_a panels."""
+    (a_ta_th, a_ta_t), (a_ka_th, a_ka_t) = axes[0], axes[1]
+    ta_max = float(np.nanmax(ta)) if np.isfinite(ta).any() else 20.0
     # K_a axes: log scale, limited to what the measured segments reach past rest
     moving = (seg != "rest") & np.isfinite(ka) & (ka > 0) & (th > 0.02)
     if moving.any():
@@ -493,25 +498,75 @@ def plot_trace(
     th_hi = float(np.nanmax(th)) if np.isfinite(th).any() else 1.0
     for ax in (a_ta_th, a_ka_th):
         ax.set_xlim(min(-0.02, float(np.nanmin(th))), th_hi * 1.05 + 0.02)
+        ax.set_xlabel("actuator angle θ_a (rad)")
     for ax in (a_ta_th, a_ta_t):
         ax.set_ylim(min(0.0, float(np.nanmin(ta))), ta_max * 1.08 + 0.2)
-
-    a_ta_th.set_xlabel("actuator angle θ_a (rad)")
-    a_ta_th.set_ylabel("actuation torque T_a (N·mm)")
-    a_ka_th.set_xlabel("actuator angle θ_a (rad)")
+        ax.set_ylabel("actuation torque T_a (N·mm)")
     a_ka_th.set_ylabel("system stiffness K_a = T_a/θ_a (N·mm/rad)")
-    a_ta_t.set_xlabel(f"time since log start (s; start = {t0:g} s)")
-    a_ta_t.set_ylabel("actuation torque T_a (N·mm)")
-    a_ka_t.set_xlabel(f"time since log start (s; start = {t0:g} s)")
     a_ka_t.set_ylabel("K_a (N·mm/rad)")
-    for ax in axes.flat:
-        ax.grid(alpha=0.3)
-    a_ta_th.legend(fontsize=7, loc="upper left")
-    a_ta_t.legend(fontsize=7, loc="upper left")
-    fig.suptitle(_trace_title(row), fontsize=10)
-    # fixed margins: tight_layout costs a full extra draw per trace
-    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.07, top=0.93, wspace=0.2, hspace=0.25)
-    _save(fig, path)
+    for ax in (a_ta_t, a_ka_t):
+        ax.set_xlabel(_TIME_LABEL)
+
+
+_TIME_LABEL = "time since the log's first sample (s)"
+
+
+def _trace_contact(axes, inset, mark: _ContactMark, kc_window_nmm: float, t0: float) -> None:
+    """The star on the curve at the contact, the contact time, and the measured and model
+    K_c over the ΔT_a window, drawn as slopes in the trace's (uncorrected) torque."""
+    a_ta_th, a_ka_th = axes[0, 0], axes[1, 0]
+    th_c, ta_c, g = mark.theta_rad, mark.ta_nmm, mark.gain
+    mk = {"marker": "*", "s": 160, "color": "#CC79A7", "edgecolor": "black", "zorder": 5}
+    a_ta_th.scatter([th_c], [ta_c], **mk)
+    a_ta_th.plot([], [], "*", ms=11, color="#CC79A7", mec="black", label="detected contact")
+    if th_c > 0:
+        a_ka_th.scatter([th_c], [ta_c / th_c], **mk)
+    for ax in (a_ta_th, a_ka_th):
+        ax.axvline(th_c, color="#CC79A7", lw=1, ls=":")
+    for ax in (axes[0, 1], axes[1, 1], *axes[2]):
+        ax.axvline(mark.t_s - t0, color="#CC79A7", lw=1.2, ls=":", label="detected contact")
+    dta = np.array([0.0, kc_window_nmm])
+    drawn = f" (drawn ×{g:.3g}, in the plotted torque)" if abs(g - 1.0) > 1e-9 else ""
+    meas = f"measured K_c = {mark.kc_meas:.2f} N·mm/rad"
+    lines = [
+        (mark.kc_meas, {"color": "#CC79A7", "lw": 3}, meas),
+        (mark.kc_model, {"color": "black", "lw": 1.5, "ls": "-."},
+         f"{mark.kc_model_src}: K_c = {mark.kc_model:.2f}"),
+    ]  # fmt: skip
+    for k, ax in enumerate([a_ta_th] + ([inset] if inset is not None else [])):
+        for kc, style, label in lines:
+            if math.isfinite(kc) and kc > 0:
+                ax.plot(th_c + dta / (kc * g), ta_c + dta, zorder=4, **style,
+                        label=label + drawn if k == 0 else None)  # fmt: skip
+    if inset is not None:
+        inset.scatter([th_c], [ta_c], **{**mk, "s": 90})
+        span = max(kc_window_nmm / (mark.kc_meas * g), 0.02)
+        inset.set_xlim(th_c - 1.2 * span, th_c + 2.2 * span)
+        inset.set_ylim(ta_c - 1.2 * kc_window_nmm, ta_c + 2.2 * kc_window_nmm)
+        inset.tick_params(labelsize=7)
+        inset.set_title("around the contact", fontsize=7)
+        inset.grid(alpha=0.3)
+
+
+def _raw_panels(row_axes, trace: pd.DataFrame, idx, tt) -> None:
+    """The logged motor current and motor position against time, coloured by segment."""
+    seg = trace["segment"].astype(str).to_numpy()
+    panels = (
+        ("current_a", "motor current as logged (A)"),
+        ("motor_position_rad", "motor position as logged (rad)"),
+    )
+    for ax, (col, label) in zip(row_axes, panels, strict=True):
+        v = trace[col].to_numpy(dtype=float) if col in trace else np.full(tt.size, np.nan)
+        ax.set_xlabel(_TIME_LABEL)
+        ax.set_ylabel(label)
+        if not np.isfinite(v).any():
+            ax.text(0.5, 0.5, "not in this trace", ha="center", va="center",
+                    transform=ax.transAxes)  # fmt: skip
+            continue
+        for name, colour in SEGMENT_COLOURS.items():
+            s = idx[seg[idx] == name]
+            ax.scatter(tt[s], v[s], s=3, color=colour, rasterized=True, linewidths=0, zorder=2)
+        ax.ticklabel_format(axis="y", useOffset=False)
 
 
 def _f(v: object) -> float:
@@ -557,4 +612,6 @@ def _trace_title(row: pd.Series) -> str:
         else:
             lab = " | label: no contact"
         lab += f" → {_s(row.get('verdict'))}"
-    return f"{row.get('log_id')} / {row.get('finger')}: {est}{lab}"
+    k = row.get("closing")
+    closing = f" · closing {int(k)}" if k is not None and not pd.isna(k) and int(k) else ""
+    return f"{row.get('log_id')} / {row.get('finger')}{closing}: {est}{lab}"

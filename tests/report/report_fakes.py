@@ -104,6 +104,8 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
                     "finger": [c.finger] * tt.size,
                     "closing": [0] * tt.size,
                     "t_s": tt,
+                    "current_a": ta / 60.0,
+                    "motor_position_rad": 3.0 + 160.0 * th,
                     "ta_nmm": ta,
                     "theta_a_rad": th,
                     "ka_nmm_per_rad": ka,
