@@ -310,6 +310,20 @@ def report(
 
 @app.command()
 @_guarded
+def export(
+    estimates: Annotated[Path, typer.Argument(help="Folder written by `softcontact estimate`.")],
+    mcap: Annotated[Path, typer.Option("--mcap", help="MCAP file to write (replaced whole).")],
+    json_: JsonOpt = False,
+) -> None:
+    """Contact events, per-closing estimates and T_a/θ_a traces as MCAP JSON topics."""
+    from softcontact.export import run_export
+
+    _existing([estimates])
+    _emit(run_export(estimates, mcap), json_)
+
+
+@app.command()
+@_guarded
 def run(
     paths: Annotated[
         list[Path], typer.Argument(help="Log files or folders (searched recursively).")
