@@ -185,3 +185,31 @@ def test_a_closing_labelled_twice_is_one_line_naming_it(three_grasps, tmp_path):
     assert res.exit_code in (1, 2), res.output
     assert "line 5" in res.output and "closing 1" in res.output
     assert "Traceback" not in res.output
+
+
+def _segments_of(lg):
+    """How many closings the segmentation finds in a hand-built log, on the θ_a that ingest
+    derives from its current and position."""
+    from softcontact.signal.actuation import actuation_arrays
+
+    th = actuation_arrays(lg.t_s, lg.current_a, lg.position_rad, CFG)["theta_a_rad"]
+    return len(closing_bounds(th, start_rad=S, end_rad=E))
+
+
+@pytest.mark.parametrize("name", ["mcp", "pip", "dip"])
+def test_the_robust_suites_odd_closings_stay_one_closing(name):
+    """Reversals, pauses, holds, an opening-only log and a log starting mid-motion (the
+    estimator's own robustness cases) are one segment: the whole log, estimated as ever."""
+    from tests.estimate import test_estimate_robust as rb
+
+    path = rb.HAND_PATHS[name]
+    th_end = rb._servo_end(path)
+    logs = [
+        rb._servo_with(path, at_rad=rb.BEFORE_CONTACT_RAD, back_rad=0.05, hold_s=0.3),
+        rb._servo_with(path, at_rad=rb._after_contact_rad(path), back_rad=0.05, hold_s=0.3),
+        rb._ramp_with(path, at_ta_nmm=14.5, back_nmm=0.5, pause_s=0.2),
+        rb._ramp_with(path, at_ta_nmm=14.5),
+        rb.servo_trace(path, [(0.001, th_end), (0.5, th_end), (th_end / 0.4, 0.0), (0.5, 0.0)]),
+        rb.servo_trace(path, rb.closing_knots(th_end), ta_limit_nmm=rb.TA_LIMIT_NOMINAL).cut(800),
+    ]
+    assert [_segments_of(lg) for lg in logs] == [1] * len(logs)
