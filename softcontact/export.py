@@ -8,7 +8,8 @@ or PlotJuggler show them beside the raw recording:
 - ``/softcontact/estimate`` (``softcontact.ClosingEstimate``): one message per closing (every
   row of contacts.parquet), at the end of the closing's segment of the log;
 - ``/softcontact/trace`` (``softcontact.TraceSample``): T_a, θ_a and the segment of every
-  sample the estimate used.
+  sample the estimate used, log by log (in time order per finger), a bounded batch of rows
+  at a time.
 
 Message times (log and publish time) are the log's own clock, the ``t_s`` ingest read
 (``header.stamp`` for ROS 2 logs), in ns; every message also holds it as ``timestamp``
@@ -20,12 +21,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.dataset as ds
+import pyarrow.parquet as pq
 from mcap.writer import CompressionType, Writer
 
 import softcontact
@@ -90,9 +92,8 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def _read_estimates(est: Path) -> tuple[list[dict[str, Any]], pa.Table | None]:
-    """contacts.parquet rows and every trace (or None without traces), of an estimate
-    folder of ours."""
+def _read_estimates(est: Path) -> tuple[list[dict[str, Any]], list[Path]]:
+    """contacts.parquet rows and the trace files, of an estimate folder of ours."""
     m = read_manifest(est)
     if m is None or m.get("stage") != "estimate":
         raise InputError(
@@ -102,19 +103,30 @@ def _read_estimates(est: Path) -> tuple[list[dict[str, Any]], pa.Table | None]:
 
     contacts = read_contacts(est).to_dict("records")
     root = est / "traces"
-    files = sorted(str(p) for p in root.rglob("*.parquet")) if root.is_dir() else []
-    if not files:
-        return contacts, None
-    try:
-        traces = ds.dataset(files, format="parquet").to_table()
-    except (OSError, pa.ArrowException) as exc:
-        raise InputError(f"{root}: cannot read the traces ({str(exc).splitlines()[0]})") from None
-    keep = [c for c in TOPICS["/softcontact/trace"][1] if c in traces.column_names]
-    return contacts, traces.select(keep)
+    files = sorted(p for p in root.rglob("*.parquet") if not p.name.startswith("."))
+    return contacts, files if root.is_dir() else []
 
 
-def _write(w: Writer, contacts: list[dict[str, Any]], traces: pa.Table | None) -> dict[str, int]:
-    """Register the topics and write every message, in time order per topic."""
+#: Trace rows converted to messages at a time: bounds the memory of a long log's export.
+_BATCH_ROWS = 65_536
+
+
+def _trace_batches(files: list[Path]) -> Iterator[dict[str, list[Any]]]:
+    """The trace columns of the trace topic, a bounded batch of rows at a time, file by file
+    (each file is one log, its rows in time order per finger)."""
+    want = TOPICS["/softcontact/trace"][1]
+    for f in files:
+        try:
+            pf = pq.ParquetFile(f)
+            cols = [c for c in want if c in pf.schema_arrow.names]
+            for batch in pf.iter_batches(batch_size=_BATCH_ROWS, columns=cols):
+                yield {c: batch.column(c).to_pylist() for c in cols}
+        except (OSError, pa.ArrowException) as exc:
+            raise InputError(f"{f}: cannot read the trace ({str(exc).splitlines()[0]})") from None
+
+
+def _write(w: Writer, contacts: list[dict[str, Any]], traces: list[Path]) -> dict[str, int]:
+    """Register the topics and write every message."""
     cid = {}
     for topic, (name, fields) in TOPICS.items():
         sid = w.register_schema(name=name, encoding="jsonschema", data=_schema(name, fields))
@@ -136,9 +148,7 @@ def _write(w: Writer, contacts: list[dict[str, Any]], traces: pa.Table | None) -
     for r in sorted(events, key=lambda r: r["t_contact_s"]):
         emit("/softcontact/contact", r["t_contact_s"],
              {k: r.get(k) for k in TOPICS["/softcontact/contact"][1]})  # fmt: skip
-    if traces is not None:
-        traces = traces.sort_by("t_s")
-        cols = {c: traces.column(c).to_pylist() for c in traces.column_names}
+    for cols in _trace_batches(traces):
         for j, t in enumerate(cols["t_s"]):
             emit("/softcontact/trace", t, {c: v[j] for c, v in cols.items()})
     return counts

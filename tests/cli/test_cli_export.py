@@ -63,12 +63,13 @@ def test_contact_events_carry_the_estimate_at_its_instant(exported):
         assert ts["sec"] + ts["nsec"] / 1e9 == pytest.approx(row["t_contact_s"], abs=1e-6)
 
 
-def test_trace_messages_are_in_time_order_and_hold_ta_theta(exported):
+def test_trace_messages_are_in_time_order_per_finger_and_hold_ta_theta(exported):
     _, out, _ = exported
     _, msgs = _read(out)
     tr = [m for m in msgs if m[0] == "/softcontact/trace"]
-    times = [m[2] for m in tr]
-    assert times == sorted(times)
+    for key in {(m[3]["log_id"], m[3]["finger"]) for m in tr}:
+        times = [m[2] for m in tr if (m[3]["log_id"], m[3]["finger"]) == key]
+        assert times == sorted(times)
     assert {"ta_nmm", "theta_a_rad", "segment", "closing"} <= set(tr[0][3])
 
 
@@ -82,3 +83,13 @@ def test_the_write_is_atomic_and_refuses_the_estimates_folder(exported, tmp_path
     assert bad.exit_code == 1 and len(bad.output.strip().splitlines()) == 1
     assert out.read_bytes() == before  # a failed export leaves the old file
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]
+
+
+def test_small_batches_give_the_same_messages(exported, tmp_path, monkeypatch):
+    from softcontact import export
+
+    est, out, _ = exported
+    monkeypatch.setattr(export, "_BATCH_ROWS", 7)
+    again = tmp_path / "again.mcap"
+    export.run_export(est, again)
+    assert [m[1:] for m in _read(again)[1]] == [m[1:] for m in _read(out)[1]]
