@@ -232,6 +232,12 @@ def simulate(
         int | None,
         typer.Option("--calibration-logs", help="Also write N free closings with opening."),
     ] = None,
+    grasps: Annotated[
+        int,
+        typer.Option(
+            "--grasps", min=1, help="Grasps per log: each closes, holds, opens back to rest."
+        ),
+    ] = 1,
     json_: JsonOpt = False,
 ) -> None:
     """Simulate closings with known truth: logs/, labels.csv, truth.csv, true_pipeline.toml."""
@@ -249,6 +255,7 @@ def simulate(
             fmt=fmt.value,
             noise_ma=noise_ma,
             fingers=fingers,
+            grasps=grasps,
             lag_s=scaled(lag_ms, 1e-3),
             contact_friction=mu,
             friction_spread=friction_spread,
@@ -339,6 +346,20 @@ def report(
         run_report(estimates, cfg, out, labels=labels, max_traces=max_traces, wait=wait),
         json_,
     )
+
+
+@app.command()
+@_guarded
+def export(
+    estimates: Annotated[Path, typer.Argument(help="Folder written by `softcontact estimate`.")],
+    mcap: Annotated[Path, typer.Option("--mcap", help="MCAP file to write (replaced whole).")],
+    json_: JsonOpt = False,
+) -> None:
+    """Contact events, per-closing estimates and T_a/θ_a traces as MCAP JSON topics."""
+    from softcontact.export import run_export
+
+    _existing([estimates])
+    _emit(run_export(estimates, mcap), json_)
 
 
 @app.command()

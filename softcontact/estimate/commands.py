@@ -35,6 +35,7 @@ from softcontact import __version__
 from softcontact.config import PipelineConfig
 from softcontact.errors import ConfigError, InputError
 from softcontact.estimate.detect import EstimatorContext, FingerEstimate, estimate_finger
+from softcontact.estimate.segment import closing_bounds
 from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
 from softcontact.io.partitions import partition_dir, read_partition, write_partition
 from softcontact.io.stagefolder import (
@@ -53,9 +54,11 @@ from softcontact.schema import CONTACTS, SAMPLES, TRACES
 
 __all__ = [
     "STAGE",
+    "ClosingResult",
     "EstimateDone",
     "EstimateTask",
     "bad_input_row",
+    "estimate_closings",
     "estimate_log",
     "estimate_table",
     "ingest_manifest",
@@ -68,7 +71,7 @@ _DERIVED = ("ta_nmm", "theta_a_rad", "theta_a_velocity_rad_s", "direction")
 
 
 def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEstimate:
-    """Estimate one finger from its SAMPLES table (pyarrow Table or pandas DataFrame)."""
+    """Estimate one closing from its SAMPLES table (pyarrow Table or pandas DataFrame)."""
     tbl = samples if isinstance(samples, pa.Table) else pa.Table.from_pandas(samples)
     cols = {
         name: tbl.column(name).to_numpy()
@@ -84,6 +87,43 @@ def estimate_table(samples: pa.Table | Any, ctx: EstimatorContext) -> FingerEsti
         cols["direction"],
         ctx=ctx,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class ClosingResult:
+    """One closing of a finger's log: its index, its segment of the samples and the
+    estimate on that segment."""
+
+    closing: int
+    samples: pa.Table
+    estimate: FingerEstimate
+
+    def row(self) -> dict[str, Any]:
+        """The contacts columns of this closing (without log_id and finger)."""
+        t = self.samples.column("t_s")
+        return {
+            "closing": self.closing,
+            "t_start_s": float(t[0].as_py()) if len(t) else None,
+            "t_end_s": float(t[-1].as_py()) if len(t) else None,
+            **self.estimate.row(),
+        }
+
+
+def estimate_closings(samples: pa.Table | Any, ctx: EstimatorContext) -> list[ClosingResult]:
+    """Segment one finger's time-ordered SAMPLES table into closings
+    (:func:`~softcontact.estimate.segment.closing_bounds`) and estimate each one on its own
+    segment. A log with one closing (or none) is one segment, the whole log."""
+    tbl = samples if isinstance(samples, pa.Table) else pa.Table.from_pandas(samples)
+    bounds = closing_bounds(
+        tbl.column("theta_a_rad").to_numpy(),
+        start_rad=ctx.settings.closing_start_rad,
+        end_rad=ctx.settings.closing_end_rad,
+    )
+    out = []
+    for j, (lo, hi) in enumerate(bounds.tolist()):
+        part = tbl if (lo, hi) == (0, tbl.num_rows) else tbl.slice(lo, hi - lo)
+        out.append(ClosingResult(j, part, estimate_table(part, ctx)))
+    return out
 
 
 def _rederived(sub: pa.Table, cfg: PipelineConfig) -> pa.Table:
@@ -286,14 +326,11 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
         if task.rederive:
             sub = _rederived(sub, cfg)
         c0 = time.perf_counter()
-        est = estimate_table(sub, _context(cfg))
+        closings = estimate_closings(sub, _context(cfg))
         compute += time.perf_counter() - c0
-        row = {"log_id": log_id, "finger": finger, **est.row()}
-        if rec["status"] == "partial":
-            note = f"log was partly readable: {rec.get('message') or ''}".strip()
-            row["message"] = "; ".join(m for m in (row["message"], note) if m)
-        rows.append(row)
-        traces.append(_trace_table(sub, log_id, finger, est))
+        for c in closings:
+            rows.append(_contacts_row(log_id, finger, rec, c))
+            traces.append(_trace_table(c.samples, log_id, finger, c))
     if traces:
         write_partition(task.traces_dir, log_id, pa.concat_tables(traces))
     return EstimateDone(rows, compute)
@@ -335,6 +372,17 @@ def _estimate_all(
     return rows, compute
 
 
+def _contacts_row(
+    log_id: str, finger: str, rec: dict[str, Any], c: ClosingResult
+) -> dict[str, Any]:
+    """The contacts row of one closing; a partly readable log says so in its message."""
+    row = {"log_id": log_id, "finger": finger, **c.row()}
+    if rec["status"] == "partial":
+        note = f"log was partly readable: {rec.get('message') or ''}".strip()
+        row["message"] = "; ".join(m for m in (row["message"], note) if m)
+    return row
+
+
 def bad_input_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
     """The row of a log ingest could not read (a wholly unreadable log names no finger:
     it is reported under the pipeline's default finger)."""
@@ -342,6 +390,9 @@ def bad_input_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
     row.update(
         log_id=rec["log_id"],
         finger=rec["finger"] or default_finger,
+        closing=0,
+        t_start_s=rec.get("t_start_s"),
+        t_end_s=rec.get("t_end_s"),
         contact_detected=False,
         confidence=0.0,
         status="bad_input",
@@ -359,14 +410,17 @@ def typed_row(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _trace_table(sub: pa.Table, log_id: str, finger: str, est: FingerEstimate) -> pa.Table:
+def _trace_table(sub: pa.Table, log_id: str, finger: str, c: ClosingResult) -> pa.Table:
     n = sub.num_rows
-    tr = est.traces
+    tr = c.estimate.traces
     return pa.table(
         {
             "log_id": pa.repeat(pa.scalar(log_id, pa.string()), n),
             "finger": pa.repeat(pa.scalar(finger, pa.string()), n),
+            "closing": pa.array(np.full(n, c.closing, dtype=np.int64)),
             "t_s": sub.column("t_s"),
+            "current_a": sub.column("current_a"),
+            "motor_position_rad": sub.column("motor_position_rad"),
             "ta_nmm": sub.column("ta_nmm"),
             "theta_a_rad": sub.column("theta_a_rad"),
             "ka_nmm_per_rad": pa.array(tr["ka_nmm_per_rad"], pa.float64(), from_pandas=True),

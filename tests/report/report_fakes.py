@@ -102,7 +102,10 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
                 {
                     "log_id": [c.log_id] * tt.size,
                     "finger": [c.finger] * tt.size,
+                    "closing": [0] * tt.size,
                     "t_s": tt,
+                    "current_a": ta / 60.0,
+                    "motor_position_rad": 3.0 + 160.0 * th,
                     "ta_nmm": ta,
                     "theta_a_rad": th,
                     "ka_nmm_per_rad": ka,
@@ -129,6 +132,9 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
         vals = {
             "log_id": c.log_id,
             "finger": c.finger,
+            "closing": 0,
+            "t_start_s": float(tt[0]),
+            "t_end_s": float(tt[-1]),
             "contact_detected": bool(detected),
             "t_contact_s": t_est,
             "ta_contact_nmm": ta_c,
