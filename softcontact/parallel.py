@@ -120,14 +120,23 @@ def _new_pool(n: int) -> ProcessPoolExecutor:
 def _pool(
     fn: Callable[[T], R], tasks: Sequence[T], n: int, crashed: Callable[[T, str], R]
 ) -> Iterator[R]:
+    from concurrent.futures.process import BrokenProcessPool
+
     pending = deque(range(len(tasks)))
     window: deque[tuple[int, Future]] = deque()
     pool = _new_pool(n)
     try:
         while pending or window:
-            while pending and len(window) < 2 * n:
-                i = pending.popleft()
-                window.append((i, pool.submit(fn, tasks[i])))
+            try:
+                while pending and len(window) < 2 * n:
+                    window.append((pending[0], pool.submit(fn, tasks[pending[0]])))
+                    pending.popleft()
+            except BrokenProcessPool:  # it broke since the last result: the window shows why
+                if not window:
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    yield _alone(fn, tasks[pending.popleft()], crashed)
+                    pool = _new_pool(n)
+                    continue
             i, fut = window.popleft()
             outcome = _outcome(fut, tasks[i], crashed)
             if outcome is not _BROKEN:
