@@ -35,6 +35,7 @@ __all__ = [
     "FingerConfig",
     "IngestConfig",
     "JointConfig",
+    "JointMapEntry",
     "McapIngestConfig",
     "PipelineConfig",
     "Range",
@@ -141,6 +142,17 @@ class CsvIngestConfig:
     current_unit: Literal["A", "mA"] = "A"
     position_unit: Literal["rad", "deg", "counts"] = "rad"
     position_side: Literal["motor", "output"] = "motor"
+    #: The one character between fields (``","``, ``";"``, ``"\t"``, ...).
+    delimiter: str = ","
+    #: The decimal mark of the numbers: ``"."`` or ``","`` (then the delimiter is not ``,``).
+    decimal: Literal[".", ","] = "."
+    #: Unit of the time column: seconds, milli-, micro-, nanoseconds, or ISO 8601 text
+    #: (``2024-05-01T12:00:00.125Z``; no zone means UTC).
+    time_unit: Literal["s", "ms", "us", "ns", "iso8601"] = "s"
+    #: The encoder wraps at this many counts (e.g. 4096: 4095 → 0), with
+    #: ``actuator.counts_per_rev`` counts per revolution of the shaft it reads; the position
+    #: is unwrapped. 0: it does not wrap.
+    position_wrap_counts: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -154,6 +166,8 @@ class McapIngestConfig:
     effort_meaning: Literal["current", "motor_torque"] = "current"
     json_schema_name: str = "softcontact.MotorSample"
     position_side: Literal["motor", "output"] = "motor"
+    #: As ``ingest.csv.position_wrap_counts``, for JointState positions (0: no wrap).
+    position_wrap_counts: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -287,12 +301,30 @@ class SimulateConfig:
 
 
 @dataclass(frozen=True)
+class JointMapEntry:
+    """One ``[[joint_map]]`` entry: the finger id of a log (a CSV finger cell, a JointState
+    name) and the finger model (``finger.name`` or a ``models[].name``) it is estimated
+    under."""
+
+    log_name: str
+    model: str
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
-    """The whole pipeline file."""
+    """The whole pipeline file.
+
+    ``finger`` is the first finger model (and the id of a log that names none); ``models``
+    holds further finger models of a hand (a thumb, other fingers), ``joint_map`` maps the
+    finger ids of logs to the models. With neither, every finger id of a log is estimated
+    under ``finger``; with either, an id is estimated under the model it maps to, or else
+    the model of its own name, or not at all (:meth:`model_for`)."""
 
     name: str
     finger: FingerConfig
     actuator: ActuatorConfig
+    models: tuple[FingerConfig, ...] = ()
+    joint_map: tuple[JointMapEntry, ...] = ()
     ingest: IngestConfig = IngestConfig()
     estimate: EstimateConfig = EstimateConfig()
     tables: TablesConfig = TablesConfig()
@@ -305,6 +337,29 @@ class PipelineConfig:
     def replace(self, **changes: Any) -> PipelineConfig:
         """A copy with top-level sections replaced (frozen dataclasses are never mutated)."""
         return dataclasses.replace(self, **changes)
+
+    @property
+    def finger_models(self) -> tuple[FingerConfig, ...]:
+        """Every finger model: ``finger``, then ``models``."""
+        return (self.finger, *self.models)
+
+    def model_for(self, log_name: str | None) -> FingerConfig | None:
+        """The finger model a log's finger id is estimated under, or None (no model)."""
+        if not self.models and not self.joint_map:
+            return self.finger
+        by_name = {m.name: m for m in self.finger_models}
+        for entry in self.joint_map:
+            if entry.log_name == log_name:
+                return by_name[entry.model]
+        return by_name.get(log_name or "")
+
+    def unmapped_reason(self, log_name: str | None) -> str:
+        """Why :meth:`model_for` gives no model for ``log_name`` (one phrase)."""
+        models = ", ".join(repr(m.name) for m in self.finger_models)
+        return (
+            f"{log_name!r} has no finger model in {self.source} (not in joint_map, and no "
+            f"model of that name among {models})"
+        )
 
 
 # --------------------------------------------------------------------------------------
@@ -331,7 +386,7 @@ class Range:
 #: ``[]``; the range of an array of numbers applies to each of its numbers. The bounds are
 #: generous for any tendon-driven finger, but keep every quantity finite, away from zero where
 #: it divides, and every grid and simulated log of bounded size. docs/formats.md lists them.
-RANGES: dict[str, Range] = {
+_FINGER_RANGES: dict[str, Range] = {
     "finger.half_thickness_mm": Range(0.0, 100.0, "mm"),
     "finger.lag_time_constant_s": Range(0.0, 10.0, "s"),
     "finger.joints[].moment_arm_mm": Range(0.01, 100.0, "mm"),
@@ -342,6 +397,9 @@ RANGES: dict[str, Range] = {
     "finger.joints[].width_mm": Range(0.01, 1000.0, "mm"),
     "finger.joints[].thickness_mm": Range(0.01, 100.0, "mm"),
     "finger.joints[].flexure_length_mm": Range(0.01, 1000.0, "mm"),
+}
+RANGES: dict[str, Range] = {
+    **_FINGER_RANGES,
     "actuator.gear_ratio": Range(0.1, 1e5),
     "actuator.efficiency": Range(0.01, 1.0),
     "actuator.torque_constant_mnm_per_a": Range(1e-3, 1e5, "mN·m/A"),
@@ -356,6 +414,8 @@ RANGES: dict[str, Range] = {
     "ingest.min_samples": Range(2, 1e9, "samples"),
     "ingest.max_gap_s": Range(1e-9, 3600.0, "s"),
     "ingest.rest_window_s": Range(1e-6, 3600.0, "s"),
+    "ingest.csv.position_wrap_counts": Range(0.0, 1e9, "counts"),
+    "ingest.mcap.position_wrap_counts": Range(0.0, 1e9, "counts"),
     "ingest.max_chunk_bytes": Range(1024, 2**32, "bytes"),
     "estimate.kc_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.kc_window_soft_nmm": Range(1e-3, 1000.0, "N·mm"),
@@ -373,6 +433,7 @@ RANGES: dict[str, Range] = {
     "estimate.min_dip_confidence": Range(0.0, 1.0),
     "estimate.friction_coefficients": Range(0.0, 10.0),
     "estimate.friction_prior": Range(0.0, 1e6),
+    **{"models[]." + key.removeprefix("finger."): rng for key, rng in _FINGER_RANGES.items()},
     "tables.ta_min_nmm": Range(1e-3, 1000.0, "N·mm"),
     "tables.ta_max_nmm": Range(1e-3, 1000.0, "N·mm"),
     "tables.ta_step_nmm": Range(1e-4, 1000.0, "N·mm"),
@@ -561,13 +622,47 @@ def _check_range(tp: Any, value: Any, key: str, source: str) -> None:
             raise ConfigError(f"must be {rng.describe()}, got {v!r}", source=source, key=where)
 
 
+def _check_models(cfg: PipelineConfig, source: str) -> None:
+    """Every finger model valid, their names distinct, each joint_map entry naming a model
+    and each log finger id mapped once."""
+    seen: set[str] = set()
+    for k, model in enumerate(cfg.finger_models):
+        prefix = "finger" if k == 0 else f"models[{k - 1}]"
+        if model.name in seen:
+            raise ConfigError(
+                f"duplicate finger model name {model.name!r}", source=source, key=prefix + ".name"
+            )
+        seen.add(model.name)
+        _check_joints(model.joints, prefix, source)
+    mapped: set[str] = set()
+    for i, entry in enumerate(cfg.joint_map):
+        if entry.model not in seen:
+            raise ConfigError(
+                f"no finger model named {entry.model!r} (models: {', '.join(sorted(seen))})",
+                source=source,
+                key=f"joint_map[{i}].model",
+            )
+        if entry.log_name in mapped:
+            raise ConfigError(
+                f"{entry.log_name!r} is mapped twice", source=source, key=f"joint_map[{i}].log_name"
+            )
+        mapped.add(entry.log_name)
+
+
 def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
+    _check_models(cfg, source)
     joints = cfg.finger.joints
+    _finish_checks(cfg, joints, source)
+
+
+def _check_joints(joints: tuple[JointConfig, ...], prefix: str, source: str) -> None:
+    """One finger model's joints: at least one, distinct names, known phalanges, complete
+    elastic or flexure parameters."""
     if not joints:
-        raise ConfigError("at least one joint is needed", source=source, key="finger.joints")
+        raise ConfigError("at least one joint is needed", source=source, key=prefix + ".joints")
     names = set()
     for i, j in enumerate(joints):
-        key = f"finger.joints[{i}]"
+        key = f"{prefix}.joints[{i}]"
         if j.name in names:
             raise ConfigError(f"duplicate joint name {j.name!r}", source=source, key=key + ".name")
         names.add(j.name)
@@ -611,6 +706,9 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
                     source=source,
                     key=key + ".stiffness_nmm_per_rad",
                 )
+
+
+def _finish_checks(cfg: PipelineConfig, joints: tuple[JointConfig, ...], source: str) -> None:
     t = cfg.tables
     if t.ta_max_nmm <= t.ta_min_nmm:
         raise ConfigError(
@@ -654,7 +752,21 @@ def _check_pipeline(cfg: PipelineConfig, source: str) -> None:
 
 
 def _check_columns(c: CsvIngestConfig, source: str) -> None:
-    """The CSV columns of time, current, position (and finger) are four different columns."""
+    """The CSV columns of time, current, position (and finger) are four different columns;
+    the delimiter is one character other than the decimal mark, a quote or a line end."""
+    if len(c.delimiter) != 1 or c.delimiter in '"\r\n':
+        raise ConfigError(
+            f"must be one character other than a quote or a line end, got {c.delimiter!r}",
+            source=source,
+            key="ingest.csv.delimiter",
+        )
+    if c.delimiter == c.decimal:
+        raise ConfigError(
+            f"the decimal mark {c.decimal!r} cannot also be the delimiter; set "
+            'ingest.csv.delimiter (e.g. ";")',
+            source=source,
+            key="ingest.csv.decimal",
+        )
     seen: dict[str, str] = {}
     for role in ("time", "current", "position", "finger"):
         col = getattr(c, f"{role}_column")
@@ -670,14 +782,16 @@ def _check_columns(c: CsvIngestConfig, source: str) -> None:
 def _check_sizes(cfg: PipelineConfig, source: str) -> None:
     """Derived quantities stay in range: flexure stiffness, table grid, simulated log length."""
     stiff = RANGES["finger.joints[].stiffness_nmm_per_rad"]
-    for i, j in enumerate(cfg.finger.joints):
-        if j.stiffness_nmm_per_rad is None and not stiff.lo <= j.stiffness <= stiff.hi:
-            raise ConfigError(
-                f"the flexure's stiffness E·w·t³/(12·d) = {j.stiffness:.3g} N·mm/rad must be "
-                f"{stiff.describe()}",
-                source=source,
-                key=f"finger.joints[{i}].youngs_modulus_mpa",
-            )
+    for k, model in enumerate(cfg.finger_models):
+        prefix = "finger" if k == 0 else f"models[{k - 1}]"
+        for i, j in enumerate(model.joints):
+            if j.stiffness_nmm_per_rad is None and not stiff.lo <= j.stiffness <= stiff.hi:
+                raise ConfigError(
+                    f"the flexure's stiffness E·w·t³/(12·d) = {j.stiffness:.3g} N·mm/rad must "
+                    f"be {stiff.describe()}",
+                    source=source,
+                    key=f"{prefix}.joints[{i}].youngs_modulus_mpa",
+                )
     t = cfg.tables
     n_ta = (t.ta_max_nmm - t.ta_min_nmm) / t.ta_step_nmm + 1
     n_fr = (t.fraction_max - t.fraction_min) / t.fraction_step + 1

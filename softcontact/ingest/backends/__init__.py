@@ -44,6 +44,7 @@ __all__ = [
     "canonical_table",
     "repeat_string",
     "special_kind",
+    "wrap_period_rad",
 ]
 
 #: The 8 bytes every MCAP file starts with.
@@ -70,6 +71,9 @@ class ReadResult:
     problems : tuple of str
         ``"<where>: <what>"`` phrases for parts of the file that were skipped; empty when the
         whole file was read.
+    position_period_rad : float
+        The motor-side angle (rad) at which the position sensor wraps (0: it does not);
+        each finger's position is unwrapped after validation.
     """
 
     table: pa.Table
@@ -77,6 +81,7 @@ class ReadResult:
     unit: str
     format: str
     problems: tuple[str, ...] = ()
+    position_period_rad: float = 0.0
 
     def index(self) -> np.ndarray:
         """``source_index`` as an array (computing it if it is lazy)."""
@@ -128,6 +133,15 @@ class Problems:
             tail = f" ({count} {self.unit}s)" if count > 1 else ""
             out.append(f"{where}: {what}{tail}" if where else f"{what}{tail}")
         return tuple(out)
+
+
+def wrap_period_rad(wrap_counts: float, cfg: PipelineConfig, side: str) -> float:
+    """The motor-side angle (rad) of ``wrap_counts`` encoder counts (0: no wrap), with
+    ``actuator.counts_per_rev`` counts per revolution of the shaft on ``side``."""
+    if wrap_counts <= 0:
+        return 0.0
+    gain = cfg.actuator.gear_ratio if side == "output" else 1.0
+    return float(wrap_counts * 2.0 * np.pi / cfg.actuator.counts_per_rev * gain)
 
 
 def repeat_string(value: str, n: int) -> pa.Array:

@@ -72,6 +72,7 @@ def finish_mcap(
     problems: Problems,
     stats: McapStats,
     fmt: str,
+    period_rad: float = 0.0,
 ) -> ReadResult:
     """Assemble the canonical table of an MCAP log from its decoded per-finger parts.
 
@@ -115,4 +116,5 @@ def finish_mcap(
         _cat(cols["i"], np.float64),
         _cat(cols["p"], np.float64),
     )
-    return ReadResult(table, _cat(cols["no"], np.int64), "message", fmt, problems.lines())
+    no = _cat(cols["no"], np.int64)
+    return ReadResult(table, no, "message", fmt, problems.lines(), period_rad)

@@ -27,6 +27,7 @@ import csv
 import math
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +44,7 @@ from softcontact.ingest.backends import (
     Problems,
     ReadResult,
     canonical_table,
+    wrap_period_rad,
 )
 
 if TYPE_CHECKING:
@@ -51,6 +53,9 @@ if TYPE_CHECKING:
 __all__ = ["BACKEND", "read_csv_log"]
 
 _BOM = b"\xef\xbb\xbf"
+_NUMBERS = ("time", "current", "position")
+#: Seconds per unit of ``ingest.csv.time_unit`` (not ``iso8601``).
+_TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 #: Cells pyarrow reads as null in a float column (its defaults), as the fallback parser does.
 _NULLS = {
     "",
@@ -99,7 +104,7 @@ def _locate_header(head: bytes, size: int, path: Path) -> tuple[int, int]:
     return size, skipped
 
 
-def _header_names(path: Path, offset: int) -> list[str]:
+def _header_names(path: Path, offset: int, delimiter: str = ",") -> list[str]:
     with open(path, "rb") as f:
         f.seek(offset)
         raw = f.read(1 << 20)
@@ -110,7 +115,7 @@ def _header_names(path: Path, offset: int) -> list[str]:
     except UnicodeDecodeError:
         raise ReaderError(f"{path}: header line is not UTF-8 text") from None
     try:
-        names = next(csv.reader([text]))
+        names = next(csv.reader([text], delimiter=delimiter))
     except (csv.Error, StopIteration):
         raise ReaderError(f"{path}: header line is not valid CSV") from None
     return [name.strip() for name in names]
@@ -161,7 +166,7 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     if offset >= size:
         raise ReaderError(f"{path}: no header line (only comments or blank lines)")
     header_line = n_pre + 1
-    names = _header_names(path, offset)
+    names = _header_names(path, offset, c.delimiter)
     wanted = {
         "time": c.time_column,
         "current": c.current_column,
@@ -188,12 +193,13 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     # Unique internal names (blank or duplicate extra columns must not trip pyarrow).
     internal = [f"c{i}" for i in range(len(names))]
     keep = {role: internal[i] for role, i in idx.items()}
-    numeric = [keep["time"], keep["current"], keep["position"]]
-    types = dict.fromkeys(numeric, pa.float64())
+    iso = c.time_unit == "iso8601"
+    numeric = [keep["current"], keep["position"]] if iso else [keep[k] for k in _NUMBERS]
+    types = {keep[k]: pa.string() if iso and k == "time" else pa.float64() for k in _NUMBERS}
     if "finger" in keep:
         types[keep["finger"]] = pa.string()
 
-    parse = _Parser(path, offset, internal, list(types))
+    parse = _Parser(path, offset, internal, list(types), c.delimiter, c.decimal)
     bad_rows = parse.bad_rows
 
     used = types
@@ -229,12 +235,14 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
                 cache.append(_line_numbers(buf, offset, header_line, n, skipped_lines))
         return cache[0]
 
+    col_names = {v: names[idx[k]] for k, v in keep.items()}
     if used is not types:
-        table = _to_float(
-            table, numeric, path, lines(), {v: names[idx[k]] for k, v in keep.items()}
-        )
-
-    t = table.column(keep["time"]).to_numpy()
+        table = _to_float(table, numeric, path, lines, col_names, c.decimal)
+    if iso:
+        t = _iso_seconds(table.column(keep["time"]), path, lines, col_names[keep["time"]])
+    else:
+        t = table.column(keep["time"]).to_numpy()
+        t = t * _TIME_SCALE[c.time_unit] if c.time_unit != "s" else t
     cur = table.column(keep["current"]).to_numpy()
     pos = table.column(keep["position"]).to_numpy()
     cur = cur * 1e-3 if c.current_unit == "mA" else cur
@@ -245,9 +253,10 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     if c.position_side == "output":
         pos = pos * cfg.actuator.gear_ratio
 
+    period = wrap_period_rad(c.position_wrap_counts, cfg, c.position_side)
     if "finger" not in keep:
         out = canonical_table(log_id, [cfg.finger.name], None, t, cur, pos)
-        return ReadResult(out, lines, "line", "csv", problems.lines())
+        return ReadResult(out, lines, "line", "csv", problems.lines(), period)
     fcol = pc.utf8_trim_whitespace(table.column(keep["finger"]))
     if parse.repaired is not None:
         not_utf8 = pc.fill_null(pc.match_substring(fcol, "\ufffd"), False).to_numpy(
@@ -271,7 +280,7 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     fingers = enc.dictionary.to_pylist()
     codes = enc.indices.to_numpy()
     out = canonical_table(log_id, fingers, None if len(fingers) == 1 else codes, t, cur, pos)
-    return ReadResult(out, lines, "line", "csv", problems.lines())
+    return ReadResult(out, lines, "line", "csv", problems.lines(), period)
 
 
 def _utf8_repaired(path: Path, offset: int, block: int = 1 << 22) -> bytearray:
@@ -303,8 +312,17 @@ class _Parser:
     skipped like any other and a number cell holding one is named as not a number; a finger
     cell holding one is refused by the caller."""
 
-    def __init__(self, path: Path, offset: int, names: list[str], include: list[str]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        offset: int,
+        names: list[str],
+        include: list[str],
+        delimiter: str = ",",
+        decimal: str = ".",
+    ) -> None:
         self.path, self.offset, self.names, self.include = path, offset, names, include
+        self.delimiter, self.decimal = delimiter, decimal
         self.bad_rows: list[tuple[int | None, str, int, int]] = []
         self.repaired: pa.Buffer | None = None
         self._decode_failed = False
@@ -346,9 +364,14 @@ class _Parser:
                 read_options=pacsv.ReadOptions(
                     column_names=self.names, skip_rows=1, use_threads=threads, block_size=1 << 20
                 ),
-                parse_options=pacsv.ParseOptions(invalid_row_handler=self._on_invalid),
+                parse_options=pacsv.ParseOptions(
+                    delimiter=self.delimiter, invalid_row_handler=self._on_invalid
+                ),
                 convert_options=pacsv.ConvertOptions(
-                    column_types=col_types, include_columns=self.include, strings_can_be_null=True
+                    column_types=col_types,
+                    include_columns=self.include,
+                    strings_can_be_null=True,
+                    decimal_point=self.decimal,
                 ),
             )
         finally:
@@ -356,24 +379,66 @@ class _Parser:
 
 
 def _to_float(
-    table: pa.Table, numeric: list[str], path: Path, lines: np.ndarray, names: dict[str, str]
+    table: pa.Table,
+    numeric: list[str],
+    path: Path,
+    lines: Callable[[], np.ndarray],
+    names: dict[str, str],
+    decimal: str = ".",
 ) -> pa.Table:
     """Numeric columns read as text (pyarrow could not convert a cell): convert them the
     lenient way (blanks around numbers), or name the first cell that is not a number."""
     for col in numeric:
         s = table.column(col).to_pandas()
         stripped = s.str.strip()
-        num = pd.to_numeric(stripped, errors="coerce")
+        text = stripped.str.replace(",", ".", regex=False) if decimal == "," else stripped
+        if decimal == ",":
+            text = text.where(~stripped.str.contains(".", regex=False), "x")
+        num = pd.to_numeric(text, errors="coerce")
         bad = (num.isna() & s.notna() & ~stripped.str.lower().isin(_NULLS)).to_numpy(bool)
         if bad.any():
             i = int(np.argmax(bad))
+            mark = " (ingest.csv.decimal is ',')" if decimal == "," else ""
             raise ReaderError(
-                f"{path}: line {int(lines[i])}: column {names[col]!r}: "
-                f"{_short(str(s.iloc[i]))} is not a number"
+                f"{path}: line {int(lines()[i])}: column {names[col]!r}: "
+                f"{_short(str(s.iloc[i]))} is not a number{mark}"
             )
         pos = table.schema.get_field_index(col)
         table = table.set_column(pos, col, pa.array(num.to_numpy(np.float64)))
     return table
+
+
+def _iso_seconds(
+    col: pa.ChunkedArray, path: Path, lines: Callable[[], np.ndarray], name: str
+) -> np.ndarray:
+    """ISO 8601 text → seconds since the Unix epoch (float64; no zone given means UTC).
+    Empty cells become NaN (validation drops the row); any other cell that is not an ISO 8601
+    time fails the log, naming its line."""
+    for ty in (pa.timestamp("ns", tz="UTC"), pa.timestamp("ns")):
+        try:
+            ns = pc.cast(pc.utf8_trim_whitespace(col), ty).cast(pa.int64())
+            break
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+            continue
+    else:
+        s = col.to_pandas().str.strip()
+        parsed = pd.to_datetime(s, utc=True, format="ISO8601", errors="coerce")
+        bad = (parsed.isna() & s.notna() & (s != "")).to_numpy(bool)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ReaderError(
+                f"{path}: line {int(lines()[i])}: column {name!r}: "
+                f"{_short(str(s.iloc[i]))} is not an ISO 8601 time (ingest.csv.time_unit)"
+            )
+        ns = pa.array(parsed.dt.tz_localize(None).to_numpy("datetime64[ns]").view(np.int64))
+        ns = pc.if_else(pa.array(parsed.isna().to_numpy(bool)), None, ns)
+    raw = pc.fill_null(ns, 0).to_numpy()
+    whole, frac = np.divmod(raw, 10**9)
+    t = whole.astype(np.float64) + frac.astype(np.float64) * 1e-9
+    missing = pc.is_null(ns).to_numpy(zero_copy_only=False)
+    if isinstance(missing, np.ndarray) and missing.any():
+        t[missing] = np.nan
+    return t
 
 
 def _line_numbers(

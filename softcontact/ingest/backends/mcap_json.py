@@ -23,7 +23,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from softcontact.errors import ReaderError
-from softcontact.ingest.backends import MCAP_MAGIC, Backend, Problems, ReadResult
+from softcontact.ingest.backends import (
+    MCAP_MAGIC,
+    Backend,
+    Problems,
+    ReadResult,
+    wrap_period_rad,
+)
 from softcontact.ingest.backends._mcap import Batch, ChannelInfo, scan_channels, stream_batches
 from softcontact.ingest.backends._mcap_common import FingerParts, finish_mcap
 
@@ -153,7 +159,8 @@ def read_mcap_json_log(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResu
         raise ReaderError(
             f"{path}: no usable channel: no {name} (jsonschema/json) channel (channels: {have})"
         )
-    return finish_mcap(path, log_id, parts, problems, stats, "mcap-json")
+    period = wrap_period_rad(m.position_wrap_counts, cfg, m.position_side)
+    return finish_mcap(path, log_id, parts, problems, stats, "mcap-json", period)
 
 
 def _sniff(path: Path, head: bytes) -> bool:

@@ -34,7 +34,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from softcontact.errors import ReaderError
-from softcontact.ingest.backends import MCAP_MAGIC, Backend, Problems, ReadResult
+from softcontact.ingest.backends import (
+    MCAP_MAGIC,
+    Backend,
+    Problems,
+    ReadResult,
+    wrap_period_rad,
+)
 from softcontact.ingest.backends._mcap import Batch, ChannelInfo, scan_channels, stream_batches
 from softcontact.ingest.backends._mcap_common import FingerParts, finish_mcap
 
@@ -374,7 +380,8 @@ def read_mcap_ros2_log(
             f"{path}: no usable channel: no {JOINT_STATE} (ros2msg/cdr) channel {wanted}"
             f"(channels: {have}){hint}{extra}"
         )
-    return finish_mcap(path, log_id, acc.parts, acc.problems, stats, "mcap-ros2")
+    period = wrap_period_rad(m.position_wrap_counts, cfg, m.position_side)
+    return finish_mcap(path, log_id, acc.parts, acc.problems, stats, "mcap-ros2", period)
 
 
 def _sniff(path: Path, head: bytes) -> bool:
