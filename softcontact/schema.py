@@ -66,7 +66,7 @@ LOGS = pa.schema(
         ("rate_hz", pa.float64()),
         ("t_start_s", pa.float64()),
         ("t_end_s", pa.float64()),
-        ("status", pa.string()),  # ok | partial | failed
+        ("status", pa.string()),  # ok | partial | failed | unmapped (no finger model)
         ("message", pa.string()),
     ]
 )

@@ -194,9 +194,8 @@ def run_estimate(
             return _result(rows, out, skipped=True, elapsed=0.0)
         t0 = time.perf_counter()
         with staged(out) as stage:
-            ctx = EstimatorContext.from_pipeline(cfg)
             rows, compute = _estimate_all(
-                ingested, logs, cfg, ctx, stage, progress, rederive=rederived is not None
+                ingested, logs, cfg, stage, progress, rederive=rederived is not None
             )
             contacts = pa.Table.from_pylist([typed_row(r) for r in rows], schema=CONTACTS)
             pq.write_table(contacts, stage / "contacts.parquet", compression="zstd")
@@ -219,19 +218,21 @@ def _estimate_all(
     ingested: Path,
     logs: list[dict[str, Any]],
     cfg: PipelineConfig,
-    ctx: EstimatorContext,
     stage: Path,
     progress: Progress,
     *,
     rederive: bool,
 ) -> tuple[list[dict[str, Any]], float]:
-    """Every (log, finger) of LOGS rows ``logs``: contacts rows (traces written into
-    ``stage/traces``) and the seconds spent in the estimator."""
+    """Every (log, finger) of LOGS rows ``logs`` that has a finger model: contacts rows
+    (traces written into ``stage/traces``), each estimated under its finger's own model, and
+    the seconds spent in the estimator."""
     rows: list[dict[str, Any]] = []
     compute = 0.0
     by_log: dict[str, list[dict[str, Any]]] = {}
+    contexts: dict[str, EstimatorContext] = {}
     for rec in logs:
-        by_log.setdefault(rec["log_id"], []).append(rec)
+        if rec["status"] != "unmapped" and (rec["finger"] is None or cfg.model_for(rec["finger"])):
+            by_log.setdefault(rec["log_id"], []).append(rec)
     for log_id in progress.track(sorted(by_log), total=len(by_log), description="estimate"):
         recs = by_log[log_id]
         readable = [r for r in recs if r["status"] in ("ok", "partial")]
@@ -249,12 +250,16 @@ def _estimate_all(
                 rows.append(bad_input_row(rec, cfg.finger.name))
                 continue
             finger = rec["finger"]
+            model = cfg.model_for(finger)
+            fcfg = cfg if model is cfg.finger else cfg.replace(finger=model)
+            if model.name not in contexts:
+                contexts[model.name] = EstimatorContext.from_pipeline(fcfg)
             sub = table.filter(pa.compute.equal(table.column("finger"), finger))
             sub = sub.sort_by("t_s")
             if rederive:
-                sub = _rederived(sub, cfg)
+                sub = _rederived(sub, fcfg)
             c0 = time.perf_counter()
-            est = estimate_table(sub, ctx)
+            est = estimate_table(sub, contexts[model.name])
             compute += time.perf_counter() - c0
             row = {"log_id": log_id, "finger": finger, **est.row()}
             if rec["status"] == "partial":

@@ -18,7 +18,7 @@ want tables (calibrate, benchmarks).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -46,13 +46,16 @@ class FingerRead:
     """One finger of one log: its status, message and (unless failed) its SAMPLES table."""
 
     finger: str | None
-    status: str  # ok | partial | failed
+    status: str  # ok | partial | failed | unmapped (no finger model: not read further)
     message: str  # one line, naming the file; "" when ok
     samples: pa.Table | None  # schema SAMPLES
     n_samples: int = 0
     rate_hz: float | None = None
     t_start_s: float | None = None
     t_end_s: float | None = None
+    #: Plausibility warnings (:mod:`softcontact.ingest.plausible`), also in ``message``;
+    #: they do not change the status.
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -66,8 +69,9 @@ class LogRead:
 
     @property
     def status(self) -> str:
-        """``ok`` when every finger is ok, ``failed`` when all failed, else ``partial``."""
-        states = {f.status for f in self.fingers}
+        """``ok`` when every finger is ok, ``failed`` when all failed, else ``partial``
+        (names without a finger model do not count)."""
+        states = {f.status for f in self.fingers} - {"unmapped"} or {"failed"}
         if states == {"ok"}:
             return "ok"
         if states == {"failed"}:
@@ -140,6 +144,49 @@ def _derived(clean: CleanSamples, cfg: PipelineConfig) -> dict[str, np.ndarray]:
     return derived
 
 
+def _read_finger(
+    log_id: str, name: str, cols: tuple, read: ReadResult, cfg: PipelineConfig, prefix: str
+) -> FingerRead:
+    """One finger of a read (``cols``: time, current, position, source index): validated,
+    unwrapped, checked for plausibility and conditioned under its own model ``cfg``."""
+    from softcontact.ingest.plausible import plausibility_warnings
+    from softcontact.ingest.validate import CURRENT_LIMIT_FACTOR, validate_finger
+
+    file_problems = list(read.problems)
+    try:
+        clean = validate_finger(
+            *cols,
+            unit=read.unit,
+            min_samples=cfg.ingest.min_samples,
+            max_gap_s=cfg.ingest.max_gap_s,
+            max_abs_current_a=CURRENT_LIMIT_FACTOR * cfg.actuator.current_limit_a,
+        )
+        if read.position_period_rad > 0:
+            unwrapped = np.unwrap(clean.motor_position_rad, period=read.position_period_rad)
+            clean = replace(clean, motor_position_rad=unwrapped)
+        derived = _derived(clean, cfg)
+    except (ReaderError, InputError) as exc:
+        detail = "; ".join([str(exc), *file_problems])
+        return FingerRead(name, "failed", prefix + detail, None)
+    problems = file_problems + list(clean.problems)
+    t = clean.t_s
+    warned = plausibility_warnings(t, clean.current_a, clean.motor_position_rad, cfg, read.format)
+    notes = problems + list(warned)
+    samples = _samples_table(log_id, name, t, clean.current_a, clean.motor_position_rad, derived)
+    dt = np.diff(t)
+    return FingerRead(
+        name,
+        "partial" if problems else "ok",
+        prefix + "; ".join(notes) if notes else "",
+        samples,
+        n_samples=len(t),
+        rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
+        t_start_s=float(t[0]),
+        t_end_s=float(t[-1]),
+        warnings=warned,
+    )
+
+
 def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None) -> LogRead:
     """Read one motor log (any format) into per-finger SAMPLES tables.
 
@@ -159,7 +206,6 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
         one-line messages naming the file, the row or message, and what is wrong.
     """
     from softcontact.ingest.backends import backend_for
-    from softcontact.ingest.validate import CURRENT_LIMIT_FACTOR, validate_finger
 
     path = Path(path)
     log_id = path.stem if log_id is None else log_id
@@ -171,47 +217,17 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
             read = backend.read(path, cfg, log_id)
     except ReaderError as exc:
         return _failed(path, log_id, None, " ".join(str(exc).split()))
-    file_problems = list(read.problems)
     results: list[FingerRead] = []
-    ing = cfg.ingest
     names, fingers = _split_fingers(read)
     for name, t, cur, pos, src in fingers:
         prefix = f"{path}: " if len(names) == 1 else f"{path}: finger {name!r}: "
-        try:
-            clean = validate_finger(
-                t,
-                cur,
-                pos,
-                src,
-                unit=read.unit,
-                min_samples=ing.min_samples,
-                max_gap_s=ing.max_gap_s,
-                max_abs_current_a=CURRENT_LIMIT_FACTOR * cfg.actuator.current_limit_a,
-            )
-            derived = _derived(clean, cfg)
-        except (ReaderError, InputError) as exc:
-            detail = "; ".join([str(exc), *file_problems])
-            results.append(FingerRead(name, "failed", prefix + detail, None))
+        model = cfg.model_for(name)
+        if model is None:
+            reason = cfg.unmapped_reason(name)
+            results.append(FingerRead(name, "unmapped", f"{prefix}not estimated: {reason}", None))
             continue
-        problems = file_problems + list(clean.problems)
-        t = clean.t_s
-        samples = _samples_table(
-            log_id, name, t, clean.current_a, clean.motor_position_rad, derived
-        )
-        del derived
-        dt = np.diff(t)
-        results.append(
-            FingerRead(
-                name,
-                "partial" if problems else "ok",
-                prefix + "; ".join(problems) if problems else "",
-                samples,
-                n_samples=len(t),
-                rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
-                t_start_s=float(t[0]),
-                t_end_s=float(t[-1]),
-            )
-        )
+        fcfg = cfg if model is cfg.finger else cfg.replace(finger=model)
+        results.append(_read_finger(log_id, name, (t, cur, pos, src), read, fcfg, prefix))
     if not results:
         return _failed(path, log_id, read.format, f"{path}: no samples")
     return LogRead(path, log_id, read.format, tuple(results))

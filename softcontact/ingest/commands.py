@@ -195,7 +195,7 @@ def _rows_for(lr: LogRead, source: str, sha: str, digest: str) -> list[dict[str,
 
 
 def _log_status(rows: list[dict[str, Any]]) -> str:
-    states = {r["status"] for r in rows}
+    states = {r["status"] for r in rows} - {"unmapped"} or {"failed"}
     if states == {"ok"}:
         return "ok"
     if states == {"failed"}:
@@ -318,7 +318,7 @@ def _ingest_all(
                 path, log_id, cfg, digest, previous.get(log_id), out, samples_dir
             )
         for r in log_rows:
-            if r["status"] != "ok" and r["message"]:
+            if r["message"]:
                 warn(r["message"])
         rows.extend(log_rows)
         entries.append(_entry(log_id, source, log_rows, skipped))

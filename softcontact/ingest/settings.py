@@ -46,6 +46,8 @@ def ingest_settings(cfg: PipelineConfig) -> dict[str, Any]:
     _flat("actuator", cfg.actuator, out)
     _flat("ingest", cfg.ingest, out)
     out["finger.joints[0].moment_arm_mm"] = cfg.finger.joints[0].moment_arm_mm
+    for k, model in enumerate(cfg.models):
+        out[f"models[{k}].joints[0].moment_arm_mm"] = model.joints[0].moment_arm_mm
     return dict(sorted(out.items()))
 
 

@@ -1,0 +1,116 @@
+"""Plausibility checks of one finger's validated samples: warnings, never failures.
+
+A log can pass validation and still be read wrongly — a torque read as a current, seconds
+that are milliseconds, an encoder that wraps. Each check here names what it saw and the
+pipeline key that fixes the usual cause; the log keeps its status (docs/formats.md:
+plausibility warnings):
+
+* the current is too small to be a current in A (below half the friction current the
+  motor needs to move at all: a torque in N·m read as a current?) or too large (over
+  :data:`LARGE_CURRENT_FACTOR` × ``actuator.current_limit_a``: mA read as A?);
+* the current exceeds ``actuator.current_limit_a`` (by more than :data:`LIMIT_MARGIN`);
+* the sample rate is below twice ``ingest.filter_cutoff_hz``;
+* the position jumps by about a revolution or more between two samples (an encoder that
+  wraps; ``position_wrap_counts``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from softcontact.config import PipelineConfig
+
+__all__ = ["LARGE_CURRENT_FACTOR", "LIMIT_MARGIN", "plausibility_warnings"]
+
+#: A current whose 99th percentile is over this many times the current limit is not in A.
+LARGE_CURRENT_FACTOR = 10.0
+#: Currents within this factor of the limit are the limit (servo overshoot, ADC noise).
+LIMIT_MARGIN = 1.05
+#: A step of the motor position between two samples over this (rad, half a turn), and over
+#: :data:`JUMP_OVER_TYPICAL` × the typical step, is a jump rather than motion.
+JUMP_RAD = np.pi
+JUMP_OVER_TYPICAL = 20.0
+
+
+def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt: str) -> list:
+    act = cfg.actuator
+    mag = np.abs(cur)
+    p99 = float(np.percentile(mag, 99))
+    limit = act.current_limit_a
+    unit_key = "ingest.csv.current_unit" if fmt == "csv" else "ingest.mcap.effort_meaning"
+    if p99 > LARGE_CURRENT_FACTOR * limit:
+        return [
+            f"current {p99:.4g} A (99th percentile) is over {LARGE_CURRENT_FACTOR:g}× "
+            f"actuator.current_limit_a ({limit:g} A): too large to be a current in A "
+            f"(mA read as A? see {unit_key})"
+        ]
+    out = []
+    over = mag > LIMIT_MARGIN * limit
+    if over.any():
+        out.append(
+            f"current beyond actuator.current_limit_a ({limit:g} A) in {int(over.sum())} "
+            f"samples (up to {float(mag.max()):.4g} A)"
+        )
+    moved = float(np.ptp(pos)) > 2.0 * np.pi
+    i_f = act.friction_current_a
+    if moved and i_f > 0 and float(mag.max()) < 0.5 * i_f:
+        out.append(
+            f"current never exceeds {float(mag.max()):.3g} A although the motor turned, below "
+            f"half the friction current ({i_f:g} A): too small to be a current in A (a torque "
+            f"in N·m read as a current? see ingest.mcap.effort_meaning, {unit_key})"
+        )
+    return out
+
+
+def _rate_warning(t: np.ndarray, cfg: PipelineConfig, fmt: str) -> list:
+    dt = np.diff(t)
+    if not len(dt):
+        return []
+    rate = 1.0 / float(np.median(dt))
+    cutoff = cfg.ingest.filter_cutoff_hz
+    if rate >= 2.0 * cutoff:
+        return []
+    hint = " (timestamps in ms read as s? see ingest.csv.time_unit)" if fmt == "csv" else ""
+    return [
+        f"sample rate {rate:.3g} Hz is below twice ingest.filter_cutoff_hz ({cutoff:g} Hz): "
+        f"the log cannot carry what the filter keeps{hint}"
+    ]
+
+
+def _jump_warning(t: np.ndarray, pos: np.ndarray, fmt: str) -> list:
+    step = np.abs(np.diff(pos))
+    moving = step[step > 0]
+    if not len(moving):
+        return []
+    typical = float(np.median(moving))
+    jumps = (step > JUMP_RAD) & (step > JUMP_OVER_TYPICAL * typical)
+    if not jumps.any():
+        return []
+    k = int(np.argmax(jumps))
+    key = "ingest.csv" if fmt == "csv" else "ingest.mcap"
+    n = int(jumps.sum())
+    many = f" ({n} such jumps)" if n > 1 else ""
+    return [
+        f"position jumps by {step[k]:.4g} rad ({step[k] / (2 * np.pi):.2f} revolutions) "
+        f"between two samples at t = {t[k + 1]:.6g} s{many}: an encoder that wraps? set "
+        f"{key}.position_wrap_counts"
+    ]
+
+
+def plausibility_warnings(
+    t: np.ndarray, cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt: str
+) -> tuple[str, ...]:
+    """The warnings of one finger's validated samples (s, A, motor rad), as phrases each
+    starting with ``warning:``; empty when nothing looks odd. ``fmt`` is the log's format
+    (``csv``, ``mcap-ros2``, ...), to name the pipeline key that fixes the usual cause."""
+    if not len(t):
+        return ()
+    found = [
+        *_current_warnings(cur, pos, cfg, fmt),
+        *_rate_warning(t, cfg, fmt),
+        *_jump_warning(t, pos, fmt),
+    ]
+    return tuple(f"warning: {w}" for w in found)
