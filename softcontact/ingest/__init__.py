@@ -206,9 +206,10 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
         one-line messages naming the file, the row or message, and what is wrong.
     """
     from softcontact.ingest.backends import backend_for
+    from softcontact.ingest.backends.rosbag2 import log_id_of
 
     path = Path(path)
-    log_id = path.stem if log_id is None else log_id
+    log_id = log_id_of(path) if log_id is None else log_id
     try:
         backend = backend_for(path)
         # Unit conversions may overflow on absurd values: they become inf, and validation

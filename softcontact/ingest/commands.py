@@ -45,6 +45,7 @@ import pyarrow.parquet as pq
 
 from softcontact.errors import UsageError
 from softcontact.ingest.backends import special_kind
+from softcontact.ingest.backends.rosbag2 import METADATA, bag_root, bag_sha256, log_id_of
 from softcontact.ingest.settings import ingest_settings, settings_digest
 from softcontact.io.stagefolder import (
     check_ours,
@@ -98,10 +99,17 @@ def scan_logs(paths: list[Path]) -> tuple[list[Path], list[str]]:
         p = Path(p)
         if not p.exists():
             raise UsageError(f"{p}: no such file or folder")
-        if p.is_dir():
+        bag = bag_root(p)
+        if bag is not None:
+            items = [bag]
+        elif p.is_dir():
             batch = []
             for root, dirs, files in os.walk(p):
                 dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+                if METADATA in files:  # a rosbag2 recording: one log, its files inside
+                    batch.append(Path(root))
+                    dirs[:] = []
+                    continue
                 for name in files:
                     if (
                         not name.startswith(".")
@@ -114,7 +122,7 @@ def scan_logs(paths: list[Path]) -> tuple[list[Path], list[str]]:
             items = [p]
         for item in items:
             try:
-                kind = special_kind(os.stat(item).st_mode)
+                kind = "" if bag_root(item) else special_kind(os.stat(item).st_mode)
             except OSError:
                 kind = ""  # a loop or dangling link: read_log names the fault
             if kind:
@@ -135,7 +143,10 @@ def scan_logs(paths: list[Path]) -> tuple[list[Path], list[str]]:
 
 
 def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes (read in 1 MiB blocks)."""
+    """Hex sha256 of a file's bytes (read in 1 MiB blocks); of a rosbag2 folder, over its
+    files."""
+    if bag_root(path) is not None:
+        return bag_sha256(path)
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(1 << 20):
@@ -306,7 +317,7 @@ def _ingest_all(
     samples_dir = stage / "samples"
     samples_dir.mkdir()
     for path in progress.track(logs, total=len(logs), description="ingest"):
-        log_id = path.stem
+        log_id = log_id_of(path)
         source = str(path)
         skipped = False
         if log_id in first_path:

@@ -193,11 +193,15 @@ def canonical_table(
 
 
 def backend_for(path: Path) -> Backend:
-    """Choose the backend that reads ``path``: by its first bytes and, for an MCAP file, by
-    its channels' schemas (JointState before MotorSample JSON). Raises ReaderError when the
+    """Choose the backend that reads ``path``: a rosbag2 folder (or its ``metadata.yaml``)
+    is one recording; a file by its first bytes and, for an MCAP file, by its channels'
+    schemas (JointState before MotorSample JSON). Raises ReaderError when the
     file cannot be opened or no backend reads it."""
     from softcontact.errors import ReaderError
+    from softcontact.ingest.backends import rosbag2
 
+    if rosbag2.bag_root(path) is not None:
+        return rosbag2.BACKEND
     try:
         # Non-blocking: opening a FIFO must not wait for a writer; fstat then refuses it.
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))

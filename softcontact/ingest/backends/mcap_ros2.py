@@ -322,8 +322,36 @@ def _on_batch(acc: _Accumulator, batch: Batch) -> None:
         _decode_block(acc, batch, block.reshape(len(idx), length), rows)
 
 
+def _inflated(batch: Batch, limit: int, problems: Problems) -> Batch:
+    """A batch of zstd-compressed payloads (rosbag2's message compression) inflated, each
+    never past ``limit`` bytes; payloads that do not inflate are dropped and reported."""
+    import zstandard
+
+    rows = batch.blobs if batch.blobs is not None else [r.tobytes() for r in batch.data]
+    dec = zstandard.ZstdDecompressor()
+    keep, blobs = [], []
+    for i, raw in enumerate(rows):
+        try:
+            blobs.append(dec.decompress(raw, max_output_size=limit))
+            keep.append(i)
+        except zstandard.ZstdError:
+            problems.add(
+                "payload does not inflate as zstd (compression_mode: message); message dropped",
+                f"message {int(batch.msg_no[i])}",
+            )
+    idx = np.asarray(keep, dtype=np.int64)
+    return Batch(
+        batch.channel, batch.msg_no[idx], batch.log_time_ns[idx], None, blobs, batch.verified
+    )
+
+
 def read_mcap_ros2_log(
-    path: Path, cfg: PipelineConfig, log_id: str, *, fast: bool = True
+    path: Path,
+    cfg: PipelineConfig,
+    log_id: str,
+    *,
+    fast: bool = True,
+    message_zstd: bool = False,
 ) -> ReadResult:
     """Read the JointState channels of one MCAP file into the canonical table.
 
@@ -338,6 +366,8 @@ def read_mcap_ros2_log(
     fast : bool
         False decodes every message with mcap-ros2-support's generic decoder (for tests and
         benchmarks; the numbers are identical).
+    message_zstd : bool
+        Each payload is a zstd frame (a rosbag2 bag with ``compression_mode: message``).
 
     Returns
     -------
@@ -364,7 +394,9 @@ def read_mcap_ros2_log(
     stats = stream_batches(
         path,
         select,
-        lambda b: _on_batch(acc, b),
+        (lambda b: _on_batch(acc, _inflated(b, cfg.ingest.max_chunk_bytes, acc.problems)))
+        if message_zstd
+        else (lambda b: _on_batch(acc, b)),
         acc.problems,
         max_chunk_bytes=cfg.ingest.max_chunk_bytes,
     )
