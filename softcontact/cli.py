@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from softcontact.errors import (
     EXIT_FAILED,
@@ -34,16 +35,97 @@ from softcontact.errors import (
 )
 from softcontact.results import CommandResult
 
+#: Placeholders of option values in --help, by option name (others: the name in capitals).
+_METAVARS = {"out": "DIR", "pipeline": "FILE", "labels": "FILE", "ingested": "INGESTED"}
+
+
+def _is_choice(p: Any) -> bool:
+    """Whether a parameter takes one of named choices (its help lists them)."""
+    desc = getattr(p, "type_descriptor", None)
+    return bool(getattr(desc, "is_choice", False)) or (
+        type(getattr(p, "type", None)).__name__ == "Choice"
+    )
+
+
+def _readable(params: list[Any]) -> list[Any]:
+    """Help placeholders that read well: none for a flag (typer would show ``<bool>``),
+    ``DIR``, ``FILE`` or the option's name in capitals for a value, ``PATHS...`` for
+    arguments (click's parameters, duck-typed: typer may vendor its own click)."""
+    for p in params:
+        if p.metavar is not None:
+            continue
+        name = p.name or ""
+        if p.param_type_name == "argument":
+            p.metavar = _METAVARS.get(name, name.upper())
+            p.display_type_rich = lambda ctx=None: None  # not "<list[Path]>" beside it
+        elif getattr(p, "is_flag", False) or getattr(p, "count", False):
+            p.metavar = ""
+        elif not _is_choice(p):
+            p.metavar = _METAVARS.get(name, name.upper())
+    return params
+
+
+class _Command(TyperCommand):
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _readable(super().get_params(ctx))
+
+
+class _Group(TyperGroup):
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _readable(super().get_params(ctx))
+
+
 app = typer.Typer(
     name="softcontact",
+    cls=_Group,
     help=(
         "Contact state of a tendon-driven soft finger from motor current and position alone: "
         "did it touch, which phalanx, where along the fingertip."
     ),
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from softcontact import __version__
+
+        typer.echo(f"softcontact {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+    verbose: Annotated[
+        bool,
+        typer.Option(
+            "--verbose",
+            "-v",
+            help="Also name the pipeline file each command uses, with its digest.",
+        ),
+    ] = False,
+    quiet: Annotated[
+        bool,
+        typer.Option(
+            "--quiet", "-q", help="No progress bars, warnings or notes on stderr; errors only."
+        ),
+    ] = False,
+) -> None:
+    """Contact state of a tendon-driven soft finger from motor current and position alone."""
+    from softcontact.results import set_verbosity
+
+    if verbose and quiet:
+        raise typer.BadParameter("give -v or -q, not both")
+    set_verbosity(1 if verbose else -1 if quiet else 0)
+
 
 PipelineOpt = Annotated[
     Path | None,
@@ -115,8 +197,11 @@ def _guarded(fn: Callable[..., None]) -> Callable[..., None]:
 
 def _load(pipeline: Path | None):
     from softcontact.config import load_pipeline
+    from softcontact.results import note
 
-    return load_pipeline(pipeline)
+    cfg = load_pipeline(pipeline)
+    note(f"pipeline {cfg.source} (sha256 {cfg.digest[:12]})", level=1)
+    return cfg
 
 
 def _emit(result: CommandResult, as_json: bool) -> None:
@@ -135,7 +220,7 @@ def _existing(paths: list[Path]) -> list[Path]:
     return paths
 
 
-@app.command()
+@app.command(cls=_Command)
 @_guarded
 def tables(
     out: OutOpt,
@@ -155,7 +240,7 @@ class SimFormat(StrEnum):
     mixed = "mixed"
 
 
-@app.command()
+@app.command(cls=_Command)
 @_guarded
 def simulate(
     out: OutOpt,
@@ -232,7 +317,7 @@ def simulate(
     )
 
 
-@app.command()
+@app.command(cls=_Command)
 @_guarded
 def ingest(
     paths: Annotated[
@@ -254,7 +339,7 @@ def ingest(
     _emit(result, json_)
 
 
-@app.command()
+@app.command(cls=_Command)
 @_guarded
 def estimate(
     ingested: Annotated[Path, typer.Argument(help="Folder written by `softcontact ingest`.")],
@@ -275,7 +360,7 @@ def estimate(
     _emit(result, json_)
 
 
-@app.command()
+@app.command(cls=_Command)
 @_guarded
 def report(
     estimates: Annotated[Path, typer.Argument(help="Folder written by `softcontact estimate`.")],
@@ -301,7 +386,7 @@ def report(
     )
 
 
-@app.command()
+@app.command(cls=_Command)
 @_guarded
 def run(
     paths: Annotated[
@@ -339,7 +424,24 @@ def run(
     _emit(result, json_)
 
 
-@app.command()
+@app.command(cls=_Command)
+@_guarded
+def info(
+    paths: Annotated[
+        list[Path],
+        typer.Argument(help="Log files, rosbag2 folders or folders (searched recursively)."),
+    ],
+    pipeline: PipelineOpt = None,
+    json_: JsonOpt = False,
+) -> None:
+    """What logs hold: format, columns or channels, fingers and their models, rate,
+    duration, closings and plausibility warnings. Writes nothing."""
+    from softcontact.ingest.info import run_info
+
+    _emit(run_info(_existing(paths), _load(pipeline)), json_)
+
+
+@app.command(cls=_Command)
 @_guarded
 def calibrate(
     logs: Annotated[

@@ -47,7 +47,9 @@ class RichProgress(Progress):
         )
         from rich.progress import Progress as RichBar
 
-        self._enabled = force or sys.stderr.isatty()
+        from softcontact.results import verbosity
+
+        self._enabled = force or (sys.stderr.isatty() and verbosity() >= 0)
         self._rp = (
             RichBar(
                 TextColumn("{task.description}"),

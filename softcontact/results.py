@@ -31,7 +31,29 @@ def exit_code_for(n_ok: int, n_bad: int) -> int:
     return EXIT_PARTIAL if n_ok > 0 else EXIT_FAILED
 
 
+#: -1 quiet (errors only), 0 normal, 1 verbose; set once by the CLI's -q / -v.
+_VERBOSITY = [0]
+
+
+def set_verbosity(level: int) -> None:
+    """-1: no warnings, notes or progress on stderr; 0: the default; 1: also :func:`note`
+    lines of level 1."""
+    _VERBOSITY[0] = level
+
+
+def verbosity() -> int:
+    """The level :func:`set_verbosity` set (0 by default)."""
+    return _VERBOSITY[0]
+
+
+def note(line: str, *, level: int = 0) -> None:
+    """A one-line note on stderr, shown when the verbosity is at least ``level``."""
+    if _VERBOSITY[0] >= level:
+        sys.stderr.write(f"softcontact: {line}\n")
+        sys.stderr.flush()
+
+
 def warn_stderr(line: str) -> None:
-    """The default destination of a command's one-line warnings and notes: stderr."""
-    sys.stderr.write(f"softcontact: {line}\n")
-    sys.stderr.flush()
+    """The default destination of a command's one-line warnings and notes: stderr (not
+    with -q; the same lines are in the command's tables)."""
+    note(line, level=0)
