@@ -50,7 +50,7 @@ from softcontact.ingest.backends import (
 if TYPE_CHECKING:
     from softcontact.config import PipelineConfig
 
-__all__ = ["BACKEND", "read_csv_log"]
+__all__ = ["BACKEND", "csv_columns", "read_csv_log"]
 
 _BOM = b"\xef\xbb\xbf"
 _NUMBERS = ("time", "current", "position")
@@ -119,6 +119,17 @@ def _header_names(path: Path, offset: int, delimiter: str = ",") -> list[str]:
     except (csv.Error, StopIteration):
         raise ReaderError(f"{path}: header line is not valid CSV") from None
     return [name.strip() for name in names]
+
+
+def csv_columns(path: Path, cfg: PipelineConfig) -> list[str]:
+    """The header names of a CSV log (after its comment lines), as the reader sees them."""
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        head = f.read(1 << 20)
+    offset, _ = _locate_header(head, size, path)
+    if offset >= size:
+        raise ReaderError(f"{path}: no header line (only comments or blank lines)")
+    return _header_names(path, offset, cfg.ingest.csv.delimiter)
 
 
 def read_csv_log(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
