@@ -4,7 +4,8 @@ A mutant fails the oracle when:
 
 * **traceback** — an exception other than the CLI's exit escapes, or stderr shows a
   traceback or ``Exception ignored``;
-* **warning** — a warning (numpy's included) reaches stderr;
+* **warning** — a Python warning (numpy's included) reaches stderr (plausibility warnings
+  about the data, ``<file>: warning: ...``, are not faults);
 * **exit** — the exit code is not 0, 1 or 3;
 * **hang** — it runs longer than the time limit (interrupted by SIGALRM);
 * **silent change** — its log is ``ok`` but its samples are not those of the file: for
@@ -95,7 +96,9 @@ def run_one(
         o.faults.append("traceback")
         crashed = res.exception is not None and not isinstance(res.exception, SystemExit)
         o.detail = repr(res.exception) if crashed else " ".join(err[-300:].split())
-    if "warning:" in err.lower() or "Warning:" in err:
+    # A Python warning shows as "softcontact: warning: <Category>: ..."; a plausibility
+    # warning about the data ("<file>: warning: current beyond ...") is a finding, not a fault.
+    if "softcontact: warning:" in err or "Warning:" in err:
         o.faults.append("warning")
         o.detail = err[-300:]
     if res.exit_code not in (0, 1, 3):
