@@ -227,3 +227,40 @@ def test_single_finger_pipeline_unchanged() -> None:
     assert c.models == () and c.joint_map == ()
     assert c.model_for("anything") is c.finger
     assert JointMapEntry("a", "index").model == "index"
+
+
+def _hand_with_thumb_arm(tmp_path: Path, arm_mm: float) -> Path:
+    text = (Path(__file__).parents[2] / "pipelines" / "dr_hand.toml").read_text()
+    head, thumb = text.split('name = "thumb"', 1)
+    thumb = thumb.replace("moment_arm_mm = 5.0", f"moment_arm_mm = {arm_mm}", 1)
+    p = tmp_path / "hand.toml"
+    p.write_text(head + 'name = "thumb"' + thumb)
+    return p
+
+
+def test_each_finger_under_its_own_model(tmp_path: Path, monkeypatch) -> None:
+    from softcontact.estimate import commands as est_commands
+    from softcontact.estimate.detect import EstimatorContext
+    from softcontact.ingest.commands import run_ingest
+    from softcontact.progress import NULL
+
+    hand = load_pipeline(_hand_with_thumb_arm(tmp_path, 6.0))
+    t, cur, phi = closing()
+    log = write_joint_state_mcap(
+        tmp_path / "two.mcap", {"rh_thumb": (t, cur, phi), "rh_index": (t, cur, phi)}
+    )
+    by = {f.finger: f for f in read_log(log, hand).fingers}
+    ta_thumb = by["rh_thumb"].samples.column("ta_nmm").to_numpy()
+    ta_index = by["rh_index"].samples.column("ta_nmm").to_numpy()
+    np.testing.assert_allclose(ta_thumb, ta_index * 6.0 / 5.0)  # T_a is referred to r_1
+    built = []
+    real = EstimatorContext.from_pipeline.__func__
+
+    def spy(cls, cfg):
+        built.append(cfg.finger.name)
+        return real(cls, cfg)
+
+    monkeypatch.setattr(EstimatorContext, "from_pipeline", classmethod(spy))
+    run_ingest([log], hand, tmp_path / "ing", force=False, progress=NULL)
+    est_commands.run_estimate(tmp_path / "ing", hand, tmp_path / "est", force=False, progress=NULL)
+    assert sorted(built) == ["index", "thumb"]
