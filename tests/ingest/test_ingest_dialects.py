@@ -264,3 +264,18 @@ def test_each_finger_under_its_own_model(tmp_path: Path, monkeypatch) -> None:
     run_ingest([log], hand, tmp_path / "ing", force=False, progress=NULL)
     est_commands.run_estimate(tmp_path / "ing", hand, tmp_path / "est", force=False, progress=NULL)
     assert sorted(built) == ["index", "thumb"]
+
+
+def test_decimal_comma_blank_and_padded_cells(tmp_path: Path) -> None:
+    t, cur, phi = closing(n=300)
+    lines = ["time_s;current_a;position_rad"] + [
+        f"{a:.6f};{b:.6f};{c:.6f}".replace(".", ",") for a, b, c in zip(t, cur, phi, strict=True)
+    ]
+    lines[10] = "0,009;;3,0"
+    lines[20] = "0,019; 0,05 ;3,0"
+    p = tmp_path / "dc.csv"
+    p.write_text("\n".join(lines) + "\n")
+    f = read_log(p, _with_csv(delimiter=";", decimal=",")).fingers[0]
+    assert f.status == "partial" and "line 11: current is empty" in f.message
+    assert f.n_samples == 299
+    assert f.samples.column("current_a").to_numpy()[18] == pytest.approx(0.05)

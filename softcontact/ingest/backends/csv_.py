@@ -404,7 +404,7 @@ def _to_float(
         stripped = s.str.strip()
         text = stripped.str.replace(",", ".", regex=False) if decimal == "," else stripped
         if decimal == ",":
-            text = text.where(~stripped.str.contains(".", regex=False), "x")
+            text = text.where(~stripped.str.contains(".", regex=False, na=False), "x")
         num = pd.to_numeric(text, errors="coerce")
         bad = (num.isna() & s.notna() & ~stripped.str.lower().isin(_NULLS)).to_numpy(bool)
         if bad.any():
