@@ -27,6 +27,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from softcontact.errors import InputError, ReaderError
+from softcontact.ingest.plausible import plausibility_warnings
 from softcontact.schema import SAMPLES
 
 if TYPE_CHECKING:
@@ -149,7 +150,6 @@ def _read_finger(
 ) -> FingerRead:
     """One finger of a read (``cols``: time, current, position, source index): validated,
     unwrapped, checked for plausibility and conditioned under its own model ``cfg``."""
-    from softcontact.ingest.plausible import plausibility_warnings
     from softcontact.ingest.validate import CURRENT_LIMIT_FACTOR, validate_finger
 
     file_problems = list(read.problems)
