@@ -6,8 +6,9 @@ topics (rosbag2); every finger id with the finger model it maps to (or why none)
 samples, rate, duration and the closings in it; the plausibility warnings and any
 problem, exactly as ``ingest`` would write them to logs.parquet (the log is read by
 :func:`softcontact.ingest.read_log`, so nothing here can disagree with ingest).
-Closings: segmentation into several closings is not part of this version; each finger's
-log is one closing ("1 closing assumed").
+The closings are those ``estimate`` will cut the finger's log into
+(:func:`softcontact.estimate.segment.closing_bounds`, the pipeline's
+``estimate.closing_start_rad`` / ``closing_end_rad``), with their time spans.
 """
 
 from __future__ import annotations
@@ -20,10 +21,20 @@ from softcontact.results import CommandResult, exit_code_for
 if TYPE_CHECKING:
     from softcontact.config import PipelineConfig
 
-__all__ = ["CLOSINGS_ASSUMED", "log_info", "run_info"]
+__all__ = ["closing_spans", "log_info", "run_info"]
 
-#: What ``info`` says of the closings in one finger's log.
-CLOSINGS_ASSUMED = "1 closing assumed"
+
+def closing_spans(samples: Any, cfg: PipelineConfig) -> list[tuple[float, float]]:
+    """(t_start_s, t_end_s) of each closing ``estimate`` finds in one finger's samples."""
+    from softcontact.estimate.segment import closing_bounds
+
+    t = samples.column("t_s").to_numpy()
+    bounds = closing_bounds(
+        samples.column("theta_a_rad").to_numpy(),
+        start_rad=cfg.estimate.closing_start_rad,
+        end_rad=cfg.estimate.closing_end_rad,
+    )
+    return [(float(t[a]), float(t[b - 1])) for a, b in bounds if b > a]
 
 
 def _layout(path: Path, fmt: str | None, cfg: PipelineConfig) -> dict[str, Any]:
@@ -70,7 +81,7 @@ def log_info(path: Path, cfg: PipelineConfig) -> dict[str, Any]:
                 "samples": f.n_samples,
                 "rate_hz": f.rate_hz,
                 "duration_s": span,
-                "closings": CLOSINGS_ASSUMED if f.samples is not None else None,
+                "closings": closing_spans(f.samples, cfg) if f.samples is not None else None,
                 "warnings": list(f.warnings),
                 "message": f.message,
             }
@@ -96,7 +107,11 @@ def _text(entry: dict[str, Any]) -> list[str]:
     for f in entry["fingers"]:
         if f["samples"]:
             rate = f"{f['rate_hz']:.4g} Hz" if f["rate_hz"] else "-"
-            detail = f"{f['samples']} samples, {rate}, {f['duration_s']:.3f} s, {f['closings']}"
+            n_c = len(f["closings"] or [])
+            detail = (
+                f"{f['samples']} samples, {rate}, {f['duration_s']:.3f} s, "
+                f"{n_c} closing{'s' if n_c != 1 else ''}"
+            )
         else:
             detail = "not read"
         model = f"model {f['model']}" if f["model"] else "no model"

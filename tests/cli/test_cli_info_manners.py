@@ -28,7 +28,8 @@ def test_info_bag_json(tmp_path: Path) -> None:
     by = {f["finger"]: f for f in entry["fingers"]}
     assert by["rh_thumb"]["model"] == "thumb" and by["rh_index"]["model"] == "index"
     assert by["wrist"]["model"] is None and by["wrist"]["status"] == "unmapped"
-    assert by["rh_thumb"]["closings"] == "1 closing assumed"
+    ((t0, t1),) = by["rh_thumb"]["closings"]  # one closing, inside the log
+    assert 0.0 <= t0 < t1 <= 1.999 + 1e-9
     assert abs(by["rh_thumb"]["rate_hz"] - 1000.0) < 1
     assert abs(by["rh_thumb"]["duration_s"] - 1.999) < 1e-6
 
@@ -76,3 +77,17 @@ def test_quiet_and_verbose(tmp_path: Path) -> None:
     assert quiet.exit_code == 0 and quiet.stderr == ""
     both = _invoke("-v", "-q", "ingest", str(p), "--out", str(tmp_path / "c"))
     assert both.exit_code == 2
+
+
+def test_info_counts_the_closings_estimate_will_cut(tmp_path: Path) -> None:
+    """A simulated log of three grasps: info names three closings, in time order."""
+    res = _invoke("simulate", "--out", str(tmp_path / "sim"), "--n", "1", "--grasps", "3")
+    assert res.exit_code == 0, res.output
+    (log,) = sorted((tmp_path / "sim" / "logs").iterdir())
+    res = _invoke("info", str(log), "--json")
+    assert res.exit_code == 0, res.output
+    (finger,) = json.loads(res.stdout)["logs"][0]["fingers"]
+    spans = finger["closings"]
+    assert len(spans) == 3
+    assert all(a < b for a, b in spans) and all(spans[i][1] <= spans[i + 1][0] for i in range(2))
+    assert "3 closings" in _invoke("info", str(log)).stdout
