@@ -48,7 +48,7 @@ def _is_choice(p: Any) -> bool:
 
 
 def _readable(params: list[Any]) -> list[Any]:
-    """Help placeholders that read well: none for a flag (typer would show ``<bool>``),
+    """Help metavars that read well: none for a flag (typer would show ``<bool>``),
     ``DIR``, ``FILE`` or the option's name in capitals for a value, ``PATHS...`` for
     arguments (click's parameters, duck-typed: typer may vendor its own click)."""
     for p in params:
