@@ -289,14 +289,19 @@ class EstimateDone:
     compute_s: float
 
 
-_CONTEXT: list[tuple[PipelineConfig, EstimatorContext]] = []
+_CONTEXTS: list[tuple[PipelineConfig, EstimatorContext]] = []
+_MAX_CONTEXTS = 8
 
 
 def _context(cfg: PipelineConfig) -> EstimatorContext:
-    """The estimator context of ``cfg``, built once per process for a run's pipeline."""
-    if not _CONTEXT or _CONTEXT[0][0] != cfg:
-        _CONTEXT[:] = [(cfg, EstimatorContext.from_pipeline(cfg))]
-    return _CONTEXT[0][1]
+    """The estimator context of ``cfg`` (a run's pipeline with one finger's model), built
+    once per process and model."""
+    for known, ctx in _CONTEXTS:
+        if known == cfg:
+            return ctx
+    ctx = EstimatorContext.from_pipeline(cfg)
+    _CONTEXTS[:] = [(cfg, ctx), *_CONTEXTS[: _MAX_CONTEXTS - 1]]
+    return ctx
 
 
 def estimate_log(task: EstimateTask) -> EstimateDone:
@@ -321,12 +326,14 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
             rows.append(bad_input_row(rec, cfg.finger.name))
             continue
         finger = rec["finger"]
+        model = cfg.model_for(finger)
+        fcfg = cfg if model is cfg.finger else cfg.replace(finger=model)
         sub = table.filter(pa.compute.equal(table.column("finger"), finger))
         sub = sub.sort_by("t_s")
         if task.rederive:
-            sub = _rederived(sub, cfg)
+            sub = _rederived(sub, fcfg)
         c0 = time.perf_counter()
-        closings = estimate_closings(sub, _context(cfg))
+        closings = estimate_closings(sub, _context(fcfg))
         compute += time.perf_counter() - c0
         for c in closings:
             rows.append(_contacts_row(log_id, finger, rec, c))
@@ -354,11 +361,13 @@ def _estimate_all(
     rederive: bool,
     workers: Workers,
 ) -> tuple[list[dict[str, Any]], float]:
-    """Every (log, finger) of LOGS rows ``logs``: contacts rows (traces written into
-    ``stage/traces``) and the seconds spent in the estimator."""
+    """Every (log, finger) of LOGS rows ``logs`` that has a finger model: contacts rows
+    (traces written into ``stage/traces``), each estimated under its finger's own model, and
+    the seconds spent in the estimator."""
     by_log: dict[str, list[dict[str, Any]]] = {}
     for rec in logs:
-        by_log.setdefault(rec["log_id"], []).append(rec)
+        if rec["status"] != "unmapped" and (rec["finger"] is None or cfg.model_for(rec["finger"])):
+            by_log.setdefault(rec["log_id"], []).append(rec)
     tasks = [
         EstimateTask(ingested, log_id, by_log[log_id], cfg, stage / "traces", rederive)
         for log_id in sorted(by_log)

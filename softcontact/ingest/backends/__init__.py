@@ -44,6 +44,7 @@ __all__ = [
     "canonical_table",
     "repeat_string",
     "special_kind",
+    "wrap_period_rad",
 ]
 
 #: The 8 bytes every MCAP file starts with.
@@ -70,6 +71,9 @@ class ReadResult:
     problems : tuple of str
         ``"<where>: <what>"`` phrases for parts of the file that were skipped; empty when the
         whole file was read.
+    position_period_rad : float
+        The motor-side angle (rad) at which the position sensor wraps (0: it does not);
+        each finger's position is unwrapped after validation.
     """
 
     table: pa.Table
@@ -77,6 +81,7 @@ class ReadResult:
     unit: str
     format: str
     problems: tuple[str, ...] = ()
+    position_period_rad: float = 0.0
 
     def index(self) -> np.ndarray:
         """``source_index`` as an array (computing it if it is lazy)."""
@@ -130,6 +135,15 @@ class Problems:
         return tuple(out)
 
 
+def wrap_period_rad(wrap_counts: float, cfg: PipelineConfig, side: str) -> float:
+    """The motor-side angle (rad) of ``wrap_counts`` encoder counts (0: no wrap), with
+    ``actuator.counts_per_rev`` counts per revolution of the shaft on ``side``."""
+    if wrap_counts <= 0:
+        return 0.0
+    gain = cfg.actuator.gear_ratio if side == "output" else 1.0
+    return float(wrap_counts * 2.0 * np.pi / cfg.actuator.counts_per_rev * gain)
+
+
 def repeat_string(value: str, n: int) -> pa.Array:
     """A pyarrow string array of ``n`` copies of ``value``, built without Python objects."""
     raw = value.encode("utf-8")
@@ -179,11 +193,15 @@ def canonical_table(
 
 
 def backend_for(path: Path) -> Backend:
-    """Choose the backend that reads ``path``: by its first bytes and, for an MCAP file, by
-    its channels' schemas (JointState before MotorSample JSON). Raises ReaderError when the
+    """Choose the backend that reads ``path``: a rosbag2 folder (or its ``metadata.yaml``)
+    is one recording; a file by its first bytes and, for an MCAP file, by its channels'
+    schemas (JointState before MotorSample JSON). Raises ReaderError when the
     file cannot be opened or no backend reads it."""
     from softcontact.errors import ReaderError
+    from softcontact.ingest.backends import rosbag2
 
+    if rosbag2.bag_root(path) is not None:
+        return rosbag2.BACKEND
     try:
         # Non-blocking: opening a FIFO must not wait for a writer; fstat then refuses it.
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
