@@ -17,6 +17,8 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -102,9 +104,20 @@ def _guarded(fn: Callable[[T], R], task: T, crashed: Callable[[T, str], R]) -> R
         return crashed(task, f"failed in the worker ({_reason(exc)})")
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
     # Ctrl-C reaches the whole process group: the parent alone decides, and stops the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A pool's workers hold their own task queue open, so they would outlive a parent that
+    # was killed (SIGKILL, the OOM killer) and wait for work for ever: they leave with it.
+    threading.Thread(target=_leave_with, args=(parent,), daemon=True).start()
+
+
+def _leave_with(parent: int) -> None:
+    from softcontact.io.stagefolder import pid_alive
+
+    while pid_alive(parent):
+        time.sleep(1.0)
+    os._exit(1)
 
 
 def _new_pool(n: int) -> ProcessPoolExecutor:
@@ -114,7 +127,7 @@ def _new_pool(n: int) -> ProcessPoolExecutor:
     ctx = multiprocessing.get_context("forkserver")
     # The server imports the heavy modules once; each worker is a cheap fork of it.
     ctx.set_forkserver_preload(["softcontact.ingest.commands", "softcontact.estimate.commands"])
-    return ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_init)
+    return ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
 
 
 def _pool(
