@@ -8,7 +8,8 @@ plausibility warnings):
 * the current is too small to be a current in A (below half the friction current the
   motor needs to move at all: a torque in N·m read as a current?) or too large (over
   :data:`LARGE_CURRENT_FACTOR` × ``actuator.current_limit_a``: mA read as A?);
-* the current exceeds ``actuator.current_limit_a`` (by more than :data:`LIMIT_MARGIN`);
+* the current exceeds ``actuator.current_limit_a`` (by more than :data:`LIMIT_MARGIN` and
+  :data:`NOISE_SDS` noise SDs);
 * the sample rate is below twice ``ingest.filter_cutoff_hz``;
 * the position jumps by about a revolution or more between two samples (an encoder that
   wraps; ``position_wrap_counts``).
@@ -23,12 +24,15 @@ import numpy as np
 if TYPE_CHECKING:
     from softcontact.config import PipelineConfig
 
-__all__ = ["LARGE_CURRENT_FACTOR", "LIMIT_MARGIN", "plausibility_warnings"]
+__all__ = ["LARGE_CURRENT_FACTOR", "LIMIT_MARGIN", "NOISE_SDS", "plausibility_warnings"]
 
 #: A current whose 99th percentile is over this many times the current limit is not in A.
 LARGE_CURRENT_FACTOR = 10.0
-#: Currents within this factor of the limit are the limit (servo overshoot, ADC noise).
+#: Currents within this factor of the limit are the limit (servo overshoot) ...
 LIMIT_MARGIN = 1.05
+#: ... and so are those within this many SDs of the current's white noise above it (the
+#: noise SD from second differences, robust to the signal).
+NOISE_SDS = 5.0
 #: A step of the motor position between two samples over this (rad, half a turn), and over
 #: :data:`JUMP_OVER_TYPICAL` × the typical step, is a jump rather than motion.
 JUMP_RAD = np.pi
@@ -48,7 +52,10 @@ def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt
             f"(mA read as A? see {unit_key})"
         ]
     out = []
-    over = mag > LIMIT_MARGIN * limit
+    # The current noise rides on a current held at the limit: only beyond it is "over".
+    d2 = np.diff(cur, 2)
+    noise = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0) if d2.size else 0.0
+    over = mag > LIMIT_MARGIN * limit + NOISE_SDS * noise
     if over.any():
         out.append(
             f"current beyond actuator.current_limit_a ({limit:g} A) in {int(over.sum())} "

@@ -279,3 +279,14 @@ def test_decimal_comma_blank_and_padded_cells(tmp_path: Path) -> None:
     assert f.status == "partial" and "line 11: current is empty" in f.message
     assert f.n_samples == 299
     assert f.samples.column("current_a").to_numpy()[18] == pytest.approx(0.05)
+
+
+def test_noise_on_a_current_held_at_the_limit_is_not_warned(tmp_path: Path) -> None:
+    """A servo that holds the current limit, measured with 5 mA of noise, reads up to ~7 %
+    over it (the simulator's own logs did): that is the limit, not a current beyond it."""
+    t, cur, phi = closing()
+    limit = cfg().actuator.current_limit_a
+    held = np.minimum(cur * 3.0, limit) + np.random.default_rng(0).normal(0.0, 0.005, cur.size)
+    assert held.max() > 1.05 * limit
+    p = write_csv(tmp_path / "held.csv", t, held, phi)
+    assert not any("beyond" in w for w in read_log(p, cfg()).fingers[0].warnings)
