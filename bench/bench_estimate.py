@@ -220,9 +220,10 @@ def main(argv: list[str] | None = None) -> int:
     print("== estimator on real-finger effects (simulate -> files -> ingest -> estimate -> report)")
     with tempfile.TemporaryDirectory(prefix="softcontact-bench-") as tmp:
         work = Path(tmp)
+        # Each corpus keeps its seed (from its place in EFFECTS) whatever --only selects.
         jobs = [
-            (cfg, work / f"c{k}", n, 900 + k, noise, eff)
-            for k, (label, eff, noise) in enumerate(effects)
+            (cfg, work / f"c{k}", n, 900 + EFFECTS.index(e), e[2], e[1])
+            for k, e in enumerate(effects)
         ]
         t0 = time.perf_counter()
         with ProcessPoolExecutor(max_workers=2) as pool:
