@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).parents[1] / "ingest"))
-
-from ingest_helpers import closing, write_csv
 from typer.testing import CliRunner
 
 from softcontact.cli import app
+from tests.ingest.ingest_helpers import closing, write_csv
 
 
 def _invoke(args):

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import lz4.frame
 import pytest
-from ingest_helpers import cfg, closing, write_joint_state_mcap
 
 from softcontact.ingest import read_log
+from tests.ingest.ingest_helpers import cfg, closing, write_joint_state_mcap
 from tests.ingest.mcap_bombs import chunk_record, splice_before_data_end, zstd_zeros
 
 GIB = 1 << 30

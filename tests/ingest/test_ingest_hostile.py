@@ -13,7 +13,14 @@ import warnings
 
 import numpy as np
 import pytest
-from ingest_helpers import (
+from typer.testing import CliRunner
+
+from softcontact.cli import app
+from softcontact.ingest import read_log
+from softcontact.ingest.backends import backend_for
+from softcontact.ingest.commands import run_ingest, scan_logs
+from softcontact.progress import NULL
+from tests.ingest.ingest_helpers import (
     JOINT_STATE_DEF,
     cfg,
     closing,
@@ -22,13 +29,6 @@ from ingest_helpers import (
     write_csv,
     write_json_mcap,
 )
-from typer.testing import CliRunner
-
-from softcontact.cli import app
-from softcontact.ingest import read_log
-from softcontact.ingest.backends import backend_for
-from softcontact.ingest.commands import run_ingest, scan_logs
-from softcontact.progress import NULL
 
 CFG = cfg()
 
