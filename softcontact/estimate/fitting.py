@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softcontact.signal.dynamics import first_order_lag_adjoint
+from softcontact.signal.noise import noise_sd
 
 __all__ = [
     "HingeFit",
@@ -223,15 +224,6 @@ def slope_sd_lagged(
     wf[idx - lo] = dx / sxx
     z = first_order_lag_adjoint(wf, step_s=step_s, tau_s=tau_s)
     return float(sigma * np.sqrt(z @ z))
-
-
-def noise_sd(y: FloatArray) -> float:
-    """White-noise SD of a smooth signal from its second differences (robust, MAD based)."""
-    y = np.asarray(y, dtype=float)
-    if y.size < 5:
-        return float("nan")
-    d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from softcontact.signal.noise import noise_sd
+
 if TYPE_CHECKING:
     from softcontact.config import PipelineConfig
 
@@ -53,9 +55,8 @@ def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt
         ]
     out = []
     # The current noise rides on a current held at the limit: only beyond it is "over".
-    d2 = np.diff(cur, 2)
-    noise = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0) if d2.size else 0.0
-    over = mag > LIMIT_MARGIN * limit + NOISE_SDS * noise
+    noise = noise_sd(cur)
+    over = mag > LIMIT_MARGIN * limit + NOISE_SDS * (noise if noise == noise else 0.0)
     if over.any():
         out.append(
             f"current beyond actuator.current_limit_a ({limit:g} A) in {int(over.sum())} "
