@@ -164,8 +164,21 @@ def _pool(
                 got = _outcome(f, tasks[j], crashed)
                 yield _alone(fn, tasks[j], crashed) if got is _BROKEN else got
             pool = _new_pool(n)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    except BaseException:  # an interrupt, or the consumer closing the generator
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now: its work is being thrown away (the staging folder goes with it), so
+    waiting for the logs in flight would only delay the exit."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for w in workers:
+        w.terminate()
+    for w in workers:
+        w.join(timeout=2.0)
 
 
 _BROKEN: Any = object()
