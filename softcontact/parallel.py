@@ -142,7 +142,7 @@ def _pool(
         while pending or window:
             try:
                 while pending and len(window) < 2 * n:
-                    window.append((pending[0], pool.submit(fn, tasks[pending[0]])))
+                    window.append((pending[0], _submit(pool, fn, tasks[pending[0]])))
                     pending.popleft()
             except BrokenProcessPool:  # it broke since the last result: the window shows why
                 if not window:
@@ -168,6 +168,32 @@ def _pool(
         _stop(pool)
         raise
     pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _submit(pool: ProcessPoolExecutor, fn: Callable[[T], R], task: T) -> Future:
+    """``pool.submit``, which may start a worker: a signal that arrives meanwhile is handled
+    once the worker is up, so that the stop can reach it. (Cut short, the start would leave
+    a worker that nobody knows of, which fails after this process exits and prints a
+    traceback.)"""
+    with _signals_deferred():
+        return pool.submit(fn, task)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread receives signals
+        return
+    got: list[int] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, _frame: got.append(signum)) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if got:
+            signal.raise_signal(got[0])  # now, to the handler it was meant for
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -198,7 +224,7 @@ def _outcome(fut: Future, task: T, crashed: Callable[[T, str], R]) -> R:
 def _alone(fn: Callable[[T], R], task: T, crashed: Callable[[T, str], R]) -> R:
     pool = _new_pool(1)
     try:
-        got = _outcome(pool.submit(fn, task), task, crashed)
+        got = _outcome(_submit(pool, fn, task), task, crashed)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     if got is _BROKEN:

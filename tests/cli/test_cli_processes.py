@@ -130,3 +130,25 @@ def test_an_interrupted_run_says_which_stages_it_published(logs, tmp_path):
     published = [p.name for p in out.iterdir() if (p / "manifest.json").is_file()]
     assert "ingested" in published and "report" not in published
     assert not _staging(out) and not _staging(tmp_path)
+
+
+def test_a_signal_while_a_worker_starts_is_handled_after_the_start():
+    """A Ctrl-C that lands inside ``pool.submit`` (which may be starting a worker) is handed
+    to the CLI's handler once the submit returns, not in the middle of it."""
+    from softcontact.parallel import _signals_deferred
+
+    seen: list[str] = []
+
+    def handler(signum, _frame):
+        seen.append(f"handled {signal.Signals(signum).name}")
+
+    old = signal.signal(signal.SIGINT, handler)
+    try:
+        with _signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the signal has certainly arrived by now
+            seen.append("submit done")
+        assert seen == ["submit done", "handled SIGINT"]
+        assert signal.getsignal(signal.SIGINT) is handler
+    finally:
+        signal.signal(signal.SIGINT, old)
