@@ -299,6 +299,8 @@ def actuation_arrays(
     current_a: np.ndarray,
     motor_position_rad: np.ndarray,
     cfg: PipelineConfig,
+    *,
+    rest_motor_position_rad: float | None = None,
 ) -> dict[str, np.ndarray]:
     """The derived SAMPLES columns of one finger's log.
 
@@ -308,6 +310,9 @@ def actuation_arrays(
         Time (s, strictly increasing), motor current (A), motor shaft angle (rad), finite.
     cfg : PipelineConfig
         ``cfg.ingest`` (filter, rest detection), ``cfg.actuator``, ``cfg.finger`` (r_1).
+    rest_motor_position_rad : float or None
+        φ_rest when it is known from elsewhere (a stream whose initial rest has scrolled
+        out of the samples given); None: from the initial rest of these samples.
 
     Returns
     -------
@@ -351,9 +356,11 @@ def actuation_arrays(
     theta = actuator_angle_rad(phi_f, rest_motor_position_rad=0.0, **geo)
     vel = velocity(theta, t_s=t)
     direction = motion_direction(vel, rest_velocity_rad_s=ing.rest_velocity_rad_s)
-    phi_rest = rest_motor_position(
-        phi_f, t_s=t, direction=direction, rest_window_s=ing.rest_window_s
-    )
+    phi_rest = rest_motor_position_rad
+    if phi_rest is None:
+        phi_rest = rest_motor_position(
+            phi_f, t_s=t, direction=direction, rest_window_s=ing.rest_window_s
+        )
     theta -= phi_rest * (act.spool_radius_mm / (act.gear_ratio * r1))
     del phi_f
     ta = actuation_torque_nmm(

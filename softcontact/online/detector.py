@@ -1,0 +1,122 @@
+"""The cheap causal stiffness-jump detector that triggers the offline steps online.
+
+Contact makes the system stiffness dT_a/dθ_a jump (docs/model.md §7): under a current ramp
+the torque keeps rising while the finger slows down, under a position servo the finger keeps
+its speed while the torque rises faster. On a grid of sample indices (every ``grid_s``) the
+detector compares, in the causally filtered signals, a pre-window of ``pre_window_s`` with
+what came after it:
+
+- **the finger slows and keeps moving**: θ_a's speed over the last ``speed_window_s`` is
+  below the pre-window's over ``speed_drop`` but above ``min_speed_fraction`` of it (a
+  pause, a hold, a stall or a reversal brings it to zero or below instead);
+- **the torque rises faster at the same speed**: over the last ``post_window_s`` the
+  finger keeps its speed and T_a's slope, less ``z`` standard errors, exceeds
+  ``stiffening`` × the pre-window's.
+
+Either must hold at every grid point for ``persist_s``; the pre-window must lie where every
+joint turns and the motor moves forward throughout. The detector only decides when to look:
+the contact instant, K_c and the class come from the offline estimator's steps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from softcontact.estimate.detect import EstimatorContext
+from softcontact.online.buffer import SampleBuffer
+
+__all__ = ["DetectorSettings", "Stiffening"]
+
+
+@dataclass(frozen=True)
+class DetectorSettings:
+    """Windows (s) and thresholds of :class:`Stiffening`."""
+
+    grid_s: float = 0.005
+    pre_window_s: float = 0.15
+    post_window_s: float = 0.05
+    speed_window_s: float = 0.01
+    persist_s: float = 0.03
+    speed_drop: float = 1.4
+    min_speed_fraction: float = 0.025
+    stiffening: float = 1.5
+    z: float = 3.0
+    #: Correlation of the filtered signals: the slope SE is inflated by √(fs / (2·f_c)).
+    cutoff_hz: float = 25.0
+
+
+def _slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares slope of y on x and its standard error."""
+    xm = x - x.mean()
+    sxx = float(xm @ xm)
+    if sxx <= 0:
+        return math.nan, math.inf
+    ym = y - y.mean()
+    b = float(xm @ ym) / sxx
+    n = x.size
+    rss = float(ym @ ym) - b * b * sxx
+    return b, math.sqrt(max(rss, 0.0) / max(n - 2, 1) / sxx)
+
+
+class Stiffening:
+    """The detector of one finger's stream (sample step ``step_s``)."""
+
+    def __init__(self, s: DetectorSettings, step_s: float, ctx: EstimatorContext) -> None:
+        self.s = s
+        dt = step_s if step_s > 0 else 1e-3
+        self.grid = max(1, round(s.grid_s / dt))
+        self.n_pre = max(8, round(s.pre_window_s / dt))
+        self.n_post = max(4, round(s.post_window_s / dt))
+        self.n_speed = max(3, round(s.speed_window_s / dt))
+        self.needed = max(1, math.ceil(s.persist_s / (self.grid * dt)))
+        self.inflation = math.sqrt(max(1.0, 1.0 / (dt * 2.0 * s.cutoff_hz)))
+        self.theta_region = ctx.theta_break_rad + 0.03
+        self.v_min = 5.0 * ctx.moving_velocity_rad_s
+        self.start = 0
+        self.passed = 0
+
+    def reset(self, start: int) -> None:
+        """A new closing whose segment starts at sample ``start``."""
+        self.start = start
+        self.passed = 0
+
+    def onset(self, i: int) -> int:
+        """Where the stiffening seen at ``i`` began, roughly (a hint for the refinement)."""
+        return i - self.n_post - self.needed * self.grid
+
+    def at(self, buf: SampleBuffer, i: int) -> bool:
+        """Whether the detector confirms a stiffening at sample ``i``."""
+        if i % self.grid:
+            return False
+        lo = i + 1 - self.n_pre - self.n_post
+        if lo < max(self.start, buf.start):
+            return False
+        ok = self._evaluate(buf, lo, i + 1)
+        self.passed = self.passed + 1 if ok else 0
+        return self.passed >= self.needed
+
+    def _evaluate(self, buf: SampleBuffer, lo: int, hi: int) -> bool:
+        mid = hi - self.n_post
+        th_pre = buf.view("th", lo, mid)
+        if th_pre[0] < self.theta_region or not (buf.view("dir", lo, mid) == 1).all():
+            return False
+        t = buf.view("t", lo, hi)
+        t = t - t[-1]
+        th, ta = buf.view("th", lo, hi), buf.view("ta", lo, hi)
+        n = self.n_pre
+        v_pre, _ = _slope(t[:n], th[:n])
+        r_pre, _ = _slope(t[:n], ta[:n])
+        if not (v_pre > self.v_min and r_pre > 0):
+            return False
+        s = self.s
+        v_now, _ = _slope(t[-self.n_speed :], th[-self.n_speed :])
+        if v_pre * s.min_speed_fraction < v_now < v_pre / s.speed_drop:
+            return True
+        v_post, _ = _slope(t[n:], th[n:])
+        r_post, r_se = _slope(t[n:], ta[n:])
+        if not v_post > v_pre / s.speed_drop:
+            return False
+        return r_post - s.z * self.inflation * r_se > s.stiffening * r_pre * (v_post / v_pre)

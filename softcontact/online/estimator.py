@@ -1,0 +1,359 @@
+"""The online estimator of one finger: contact, classification and release while it closes.
+
+A causal state machine over the finger's stream (docs/online.md):
+
+1. every sample is conditioned causally (:mod:`softcontact.online.causal`) and kept in a
+   bounded buffer (:mod:`softcontact.online.buffer`) from the start of the current closing's
+   segment on;
+2. closings are the segmentation's (:mod:`softcontact.estimate.segment`): θ_a rising above
+   ``estimate.closing_start_rad`` starts one, falling below ``estimate.closing_end_rad``
+   ends it (``released``); a new closing's segment starts in the middle of the rest before
+   it, where the offline segmentation cuts;
+3. a cheap stiffness-jump detector (:func:`softcontact.online.detector.stiffening`) runs on
+   a fixed grid of sample indices; when it confirms, the offline estimator's own steps run
+   on the buffered closing so far — forward motion, change-point refinement, the contact
+   torque and angle of the K_c measurement — and ``contact`` is emitted;
+4. once the K_c window after that instant is complete, the offline estimator itself
+   (:func:`softcontact.estimate.detect.estimate_finger`, the same context, K_c measurement
+   and classification) runs on the closing so far and ``classified`` carries its row; a
+   closing that ends before, or whose contact the cheap detector missed, is estimated once
+   more at its release (or at :meth:`OnlineEstimator.finish`).
+
+Every decision is taken at a sample index from the samples up to it, never at a chunk
+boundary, so any chunking of a stream gives the same events.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from softcontact.config import PipelineConfig
+from softcontact.errors import ConfigError, InputError
+from softcontact.estimate.commands import _context
+from softcontact.estimate.detect import (
+    EstimatorContext,
+    FingerEstimate,
+    ForwardMotion,
+    _closing_span,
+    _forward_motion,
+    _measure_contact,
+    _refine,
+    estimate_finger,
+)
+from softcontact.estimate.segment import _rest_middle
+from softcontact.online.buffer import SampleBuffer
+from softcontact.online.causal import CausalState
+from softcontact.online.detector import DetectorSettings, Stiffening
+from softcontact.online.events import Event
+from softcontact.signal.actuation import actuation_arrays
+
+__all__ = ["OnlineEstimator", "OnlineSettings"]
+
+_SCALARS = (float, int, np.floating, np.integer)
+
+
+@dataclass(frozen=True)
+class OnlineSettings:
+    """What the online estimator adds to the pipeline: the detector and the memory bound."""
+
+    detector: DetectorSettings = DetectorSettings()
+    #: The rest kept before a closing (s): a longer rest is cut to its last part.
+    max_rest_s: float = 30.0
+    #: The longest closing kept whole (s); beyond it its oldest samples are dropped.
+    max_closing_s: float = 300.0
+    #: Offline estimates tried per closing while waiting for the K_c window.
+    max_attempts: int = 12
+    #: T_a rise (N·mm) between two tries of the offline estimate.
+    retry_nmm: float = 0.05
+
+
+@dataclass
+class _Closing:
+    """The state of the closing in progress."""
+
+    index: int
+    seg_start: int
+    contact: bool = False
+    classified: bool = False
+    attempts: int = 0
+    next_try_nmm: float = math.inf
+    env_nmm: float = -math.inf
+    contact_env_nmm: float = math.nan
+    moving: bool = False
+
+
+class OnlineEstimator:
+    """The contact state of one finger while it closes, from its motor current and angle.
+
+    ``update(t_s, current_a, motor_position_rad)`` takes scalars or arrays (time-ordered)
+    and returns the :class:`~softcontact.online.events.Event` s that became certain;
+    :meth:`finish` ends the stream (the closing in progress is estimated on what came).
+    ``finger`` is the stream's finger id; the pipeline's joint map names its model.
+    """
+
+    def __init__(
+        self,
+        pipeline: PipelineConfig,
+        finger: str | None = None,
+        settings: OnlineSettings | None = None,
+    ) -> None:
+        name = finger if finger is not None else pipeline.finger.name
+        model = pipeline.model_for(name)
+        if model is None:
+            raise ConfigError(pipeline.unmapped_reason(name))
+        self.cfg = pipeline if model is pipeline.finger else pipeline.replace(finger=model)
+        self.finger = name
+        self.settings = settings or OnlineSettings()
+        self.ctx: EstimatorContext = _context(self.cfg)
+        self._causal = CausalState(self.cfg)
+        self._buf = SampleBuffer()
+        self._det: Stiffening | None = None
+        self._closed = False
+        self._closing: _Closing | None = None
+        self._n_closings = 0
+        self._fall: int | None = None  # first open sample after the last closing
+        self._last_t = -math.inf
+        self._done = 0  # samples conditioned so far
+        self._events: list[Event] = []
+
+    # -- the stream ------------------------------------------------------------------
+
+    def update(self, t_s: Any, current_a: Any, motor_position_rad: Any) -> list[Event]:
+        """Feed samples; the events they made certain, in order."""
+        if isinstance(t_s, _SCALARS) and isinstance(current_a, _SCALARS):
+            if isinstance(motor_position_rad, _SCALARS):
+                return self._update1(float(t_s), float(current_a), float(motor_position_rad))
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        cur = np.atleast_1d(np.asarray(current_a, dtype=float))
+        phi = np.atleast_1d(np.asarray(motor_position_rad, dtype=float))
+        if not t.shape == cur.shape == phi.shape or t.ndim != 1:
+            raise InputError("update: t_s, current_a and motor_position_rad differ in shape")
+        self._check(t, cur, phi)
+        nan = np.full(t.size, np.nan)
+        self._buf.append(np.vstack([t, cur, phi, nan, nan, nan]))
+        step = self._causal.step
+        for tj, cj, pj in zip(t.tolist(), cur.tolist(), phi.tolist(), strict=True):
+            for th, ta, d in step(tj, cj, pj):
+                self._sample(self._done, th, ta, d)
+                self._done += 1
+        events, self._events = self._events, []
+        return events
+
+    def _update1(self, t: float, cur: float, phi: float) -> list[Event]:
+        """One sample, without numpy (the fast path of a 1 kHz control loop)."""
+        n0 = self._buf.stop
+        for name, v in (("t_s", t), ("current_a", cur), ("motor_position_rad", phi)):
+            if not math.isfinite(v):
+                raise InputError(f"sample {n0}: {name} is not finite")
+        if not t > self._last_t:
+            raise InputError(f"sample {n0}: time does not increase")
+        self._last_t = t
+        self._buf.append1(t, cur, phi)
+        for th, ta, d in self._causal.step(t, cur, phi):
+            self._sample(self._done, th, ta, d)
+            self._done += 1
+        if not self._events:
+            return []
+        events, self._events = self._events, []
+        return events
+
+    def finish(self) -> list[Event]:
+        """End of the stream: the closing in progress is estimated on the samples so far."""
+        if self._closing is not None and self._buf.stop > self._closing.seg_start:
+            self._final(self._buf.stop - 1)
+        self._closing = None
+        events, self._events = self._events, []
+        return events
+
+    def _check(self, t: np.ndarray, cur: np.ndarray, phi: np.ndarray) -> None:
+        n0 = self._buf.stop
+        for name, a in (("t_s", t), ("current_a", cur), ("motor_position_rad", phi)):
+            bad = ~np.isfinite(a)
+            if bad.any():
+                raise InputError(f"sample {n0 + int(np.argmax(bad))}: {name} is not finite")
+        steps = np.diff(np.r_[self._last_t, t])
+        if not (steps > 0).all():
+            raise InputError(f"sample {n0 + int(np.argmin(steps > 0))}: time does not increase")
+        self._last_t = float(t[-1])
+
+    def _emit(self, kind: str, index: int, data: dict[str, Any]) -> None:
+        c = self._closing
+        closing = c.index if c is not None else self._n_closings - 1
+        t = float(self._buf.view("t", index, index + 1)[0])
+        self._events.append(Event(kind, self.finger, closing, t, index, data))
+
+    # -- per sample ---------------------------------------------------------------------
+
+    def _sample(self, i: int, th: float, ta: float, d: int) -> None:
+        """Sample ``i`` is conditioned: the decisions it brings."""
+        self._buf.set(i, th, ta, d)
+        cfg = self.ctx.settings
+        if not self._closed and th > cfg.closing_start_rad:
+            self._closed = True
+            self._start_closing(i)
+        elif self._closed and th < cfg.closing_end_rad:
+            self._closed = False
+            self._release(i)
+        c = self._closing
+        if c is not None and self._closed:
+            self._in_closing(c, i, ta, d)
+        if i % 1024 == 0:
+            self._bound_memory(i)
+
+    def _in_closing(self, c: _Closing, i: int, ta: float, d: int) -> None:
+        c.env_nmm = max(c.env_nmm, ta)
+        det = self._det
+        if det is not None and not c.contact and det.at(self._buf, i):
+            self._contact(c, i)
+        stopped = c.moving and d != 1
+        c.moving = d == 1
+        if c.contact and not c.classified and c.attempts < self.settings.max_attempts:
+            if c.env_nmm >= c.next_try_nmm or (stopped and c.attempts > 0):
+                self._try_classify(c, i)
+
+    def _start_closing(self, i: int) -> None:
+        buf, cfg = self._buf, self.ctx.settings
+        start = buf.start
+        if self._fall is not None and self._fall < i:
+            th = buf.view("th", self._fall, i)
+            start = self._fall + _rest_middle(th, cfg.closing_end_rad)
+            buf.drop_before(start)
+        self._closing = _Closing(self._n_closings, start)
+        self._n_closings += 1
+        if self._det is None:
+            self._det = Stiffening(self.settings.detector, self._causal.step_s, self.ctx)
+        self._det.reset(start)
+
+    def _release(self, i: int) -> None:
+        c = self._closing
+        if c is not None:
+            self._final(i)
+            self._emit("released", i, {"t_s": float(self._buf.view("t", i, i + 1)[0])})
+        self._closing = None
+        self._fall = i
+
+    def _bound_memory(self, i: int) -> None:
+        """Drop what no closing needs: rest older than ``max_rest_s``, and the oldest
+        samples of a closing longer than ``max_closing_s``."""
+        buf, s = self._buf, self.settings
+        t_now = float(buf.view("t", i, i + 1)[0])
+        keep = s.max_rest_s if self._closing is None else s.max_closing_s
+        t = buf.view("t", buf.start, i + 1)
+        cut = buf.start + int(np.searchsorted(t, t_now - keep))
+        if cut > buf.start:
+            buf.drop_before(cut)
+            if self._fall is not None:
+                self._fall = max(self._fall, cut)
+            if self._closing is not None:
+                self._closing.seg_start = max(self._closing.seg_start, cut)
+
+    # -- the offline steps on the closing so far ---------------------------------------
+
+    def _prefix(self, c: _Closing, i: int) -> tuple[np.ndarray, ...]:
+        """The raw samples of the closing up to ``i`` and ingest's conversion of them (the
+        zero-phase filter over what has come), with the stream's rest position."""
+        lo, hi = c.seg_start, i + 1
+        t, cur, phi = (self._buf.view(n, lo, hi).copy() for n in ("t", "cur", "phi"))
+        d = actuation_arrays(
+            t, cur, phi, self.cfg, rest_motor_position_rad=self._causal.phi_rest
+        )
+        return t, cur, phi, d["ta_nmm"], d["theta_a_rad"], d["direction"]
+
+    def _forward(self, arrays: tuple[np.ndarray, ...]) -> ForwardMotion | None:
+        t, cur, phi, ta, th, dirn = arrays
+        span = _closing_span(self.ctx, phi, th)
+        if isinstance(span, str):
+            return None
+        i0, i_end, th_raw = span
+        fm = _forward_motion(self.ctx, t, cur, ta, th, dirn.astype(float), th_raw, i0, i_end)
+        return None if isinstance(fm, str) else fm
+
+    def _contact(self, c: _Closing, i: int) -> None:
+        """The detector confirmed at ``i``: locate the instant with the offline change-point
+        refinement and emit ``contact``."""
+        arrays = self._prefix(c, i)
+        fm = self._forward(arrays)
+        if fm is None or fm.thf.size - fm.r0 < 10:
+            return
+        cfg = self.ctx.settings
+        hint = self._det.onset(i) - c.seg_start
+        found = int(np.clip(np.searchsorted(fm.idx, hint), fm.r0, fm.thf.size - 1))
+        cp = _refine(
+            found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
+            cfg.pre_window_nmm, cfg.kc_window_nmm,
+        )  # fmt: skip
+        meas = _measure_contact(self.ctx, fm, cp.idx, cfg.kc_window_nmm)
+        c.contact = True
+        c.contact_env_nmm = float(fm.env[cp.idx])
+        c.next_try_nmm = c.contact_env_nmm + cfg.kc_window_nmm + self.settings.retry_nmm
+        self._emit(
+            "contact",
+            i,
+            {
+                "t_s": float(fm.tt[cp.idx]),
+                "ta_nmm": meas.ta_c_nmm,
+                "theta_a_rad": meas.theta_c_rad,
+            },
+        )
+
+    def _estimate(self, c: _Closing, i: int) -> tuple[FingerEstimate, tuple[np.ndarray, ...]]:
+        c.attempts += 1
+        arrays = self._prefix(c, i)
+        return estimate_finger(*arrays, ctx=self.ctx), arrays
+
+    def _try_classify(self, c: _Closing, i: int) -> None:
+        """The offline estimate of the closing so far; ``classified`` when its K_c is
+        measured on the window the whole closing would give."""
+        est, arrays = self._estimate(c, i)
+        c.next_try_nmm = c.env_nmm + self.settings.retry_nmm
+        if not est.contact_detected or est.status == "too_short":
+            return
+        if not self._window_final(est, arrays):
+            # The longer window of an MCP/PIP-range contact: look again once it is there.
+            c.attempts -= 1
+            c.next_try_nmm = c.contact_env_nmm + self.ctx.settings.kc_window_soft_nmm
+            return
+        self._classified(c, i, est)
+
+    def _window_final(self, est: FingerEstimate, arrays: tuple[np.ndarray, ...]) -> bool:
+        """Whether more samples could change the K_c window: an MCP/PIP-range K_c is
+        measured over the longer window once the closing has it."""
+        cfg = self.ctx.settings
+        soft = est.kc_measured_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
+        if not soft or cfg.kc_window_soft_nmm <= cfg.kc_window_nmm:
+            return True
+        fm = self._forward(arrays)
+        if fm is None:
+            return True
+        k = int(np.searchsorted(fm.tt, est.t_contact_s))
+        return _measure_contact(self.ctx, fm, k, cfg.kc_window_soft_nmm).outcome != "too_short"
+
+    def _final(self, i: int) -> None:
+        """The closing ends (release or end of stream): its estimate on everything it had."""
+        c = self._closing
+        if c is None or c.classified:
+            return
+        est, _ = self._estimate(c, i)
+        if est.contact_detected and not c.contact:
+            c.contact = True
+            self._emit(
+                "contact",
+                i,
+                {
+                    "t_s": est.t_contact_s,
+                    "ta_nmm": est.ta_contact_nmm,
+                    "theta_a_rad": est.theta_a_contact_rad,
+                },
+            )
+        if c.contact:
+            self._classified(c, i, est)
+
+    def _classified(self, c: _Closing, i: int, est: FingerEstimate) -> None:
+        c.classified = True
+        row = est.row()
+        row["t_s"] = row.pop("t_contact_s")
+        self._emit("classified", i, row)
