@@ -4,7 +4,9 @@
    (bench/bench_ingest.py);
 2. estimator accuracy on simulated real-finger effects, before and after calibrate, and the
    estimation time of one log (bench/bench_estimate.py);
-3. the scale row: 10 000 closings ingested and estimated with --workers equal to the core
+3. the online estimator against offline `estimate`: agreement, latency and per-sample cost
+   on simulated closings (bench/bench_online.py);
+4. the scale row: 10 000 closings ingested and estimated with --workers equal to the core
    count, the speed-up from 1 to N workers and the peak memory per worker
    (bench/bench_scale.py).
 
@@ -48,6 +50,7 @@ def main() -> int:
     scale_only = "--scale-only" in sys.argv[1:]
     import bench_estimate
     import bench_ingest
+    import bench_online
     import bench_scale
 
     print(f"softcontact benchmark, {time.strftime('%Y-%m-%d %H:%M')}; machine: {_machine()}\n")
@@ -57,6 +60,8 @@ def main() -> int:
         bench_ingest.main(["--n", "200000", "--big", "0"] if quick else [])
         print()
         rc = bench_estimate.main(["--quick"] if quick else [])
+        print()
+        bench_online.main(["--quick"] if quick else [])
         print()
     bench_scale.main(["--n", "1000", "--speedup-n", "200"] if quick else [])
     print(f"\nbenchmark finished in {time.perf_counter() - t0:.0f} s")

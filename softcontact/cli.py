@@ -528,6 +528,51 @@ def calibrate(
     _emit(run_calibrate(logs, _load(pipeline), out, finger=finger), json_)
 
 
+@app.command(cls=_Command)
+@_guarded
+def watch(
+    log: Annotated[str, typer.Argument(help="A CSV or MCAP motor log, or - for CSV on stdin.")],
+    follow: Annotated[
+        bool, typer.Option("--follow", "-f", help="Wait for the log to grow; Ctrl-C stops.")
+    ] = False,
+    jsonl: Annotated[bool, typer.Option("--jsonl", help="One JSON object per line.")] = False,
+    pipeline: PipelineOpt = None,
+) -> None:
+    """Estimate contact online: replay a log sample by sample (or follow one being
+    written) and print one line per event: contact, classified, released."""
+    from softcontact.errors import forget_interrupted
+    from softcontact.online.watch import run_watch
+
+    def write(ev: Any) -> None:
+        sys.stdout.write((ev.json() if jsonl else _event_text(ev)) + "\n")
+        sys.stdout.flush()
+
+    try:
+        run_watch(log, _load(pipeline), follow=follow, write=write)
+    except (Interrupted, KeyboardInterrupt):
+        if not follow:
+            raise
+        forget_interrupted()  # Ctrl-C is how --follow ends
+
+
+def _event_text(ev: Any) -> str:
+    """One readable line of an event."""
+    d = ev.to_dict()
+    head = f"{d['emitted_at_s']:.3f} {d['finger']} closing {d['closing']}: {d['event']}"
+    if d["event"] == "contact":
+        return f"{head} at t = {d['t_s']:.3f} s, T_a {d['ta_nmm']:.2f} N·mm"
+    if d["event"] == "classified" and d.get("contact_detected"):
+        pos = f" {d['dip_position']}" if d.get("dip_position") else ""
+        return (
+            f"{head} {d['phalanx']}{pos} (link {d['link']}, fraction "
+            f"{d['position_fraction']:.2f}), K_c {d['kc_measured_nmm_per_rad']:.1f} N·mm/rad, "
+            f"confidence {d['confidence']:.2f}, {d['status']}"
+        )
+    if d["event"] == "classified":
+        return f"{head} no contact after all ({d['status']})"
+    return head
+
+
 def main() -> None:
     """Console-script entry point. Usage errors exit 2 (typer's own handling); the package's
     errors are mapped by each command's guard; SIGINT exits 130 and SIGTERM 143, after the

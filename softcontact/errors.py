@@ -117,3 +117,9 @@ def check_interrupted() -> None:
     before anything is published and when a command ends."""
     if _RECEIVED:
         raise Interrupted(_RECEIVED[-1])
+
+
+def forget_interrupted() -> None:
+    """Forget the signals received: for a command whose normal end is Ctrl-C (``watch
+    --follow``), which has handled it."""
+    _RECEIVED.clear()

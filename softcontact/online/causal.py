@@ -16,6 +16,7 @@ depends on how the stream was cut into chunks.
 
 from __future__ import annotations
 
+import itertools
 import statistics
 from dataclasses import dataclass
 
@@ -98,7 +99,7 @@ class CausalState:
     def _setup(self, pending: list[tuple[float, float, float]]) -> None:
         """Design the filter once the sample rate is known."""
         ts = [p[0] for p in pending]
-        self.step_s = statistics.median(b - a for a, b in zip(ts, ts[1:], strict=False))
+        self.step_s = statistics.median(b - a for a, b in itertools.pairwise(ts))
         ing = self._cfg.ingest
         fs = 1.0 / self.step_s
         if ing.filter_cutoff_hz < 0.5 * fs:

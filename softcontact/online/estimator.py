@@ -26,7 +26,7 @@ boundary, so any chunking of a stream gives the same events.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -60,15 +60,15 @@ _SCALARS = (float, int, np.floating, np.integer)
 class OnlineSettings:
     """What the online estimator adds to the pipeline: the detector and the memory bound."""
 
-    detector: DetectorSettings = DetectorSettings()
+    detector: DetectorSettings = field(default_factory=DetectorSettings)
     #: The rest kept before a closing (s): a longer rest is cut to its last part.
     max_rest_s: float = 30.0
     #: The longest closing kept whole (s); beyond it its oldest samples are dropped.
     max_closing_s: float = 300.0
     #: Offline estimates tried per closing while waiting for the K_c window.
-    max_attempts: int = 12
+    max_attempts: int = 8
     #: T_a rise (N·mm) between two tries of the offline estimate.
-    retry_nmm: float = 0.05
+    retry_nmm: float = 0.1
 
 
 @dataclass
@@ -124,9 +124,8 @@ class OnlineEstimator:
 
     def update(self, t_s: Any, current_a: Any, motor_position_rad: Any) -> list[Event]:
         """Feed samples; the events they made certain, in order."""
-        if isinstance(t_s, _SCALARS) and isinstance(current_a, _SCALARS):
-            if isinstance(motor_position_rad, _SCALARS):
-                return self._update1(float(t_s), float(current_a), float(motor_position_rad))
+        if all(isinstance(v, _SCALARS) for v in (t_s, current_a, motor_position_rad)):
+            return self._update1(float(t_s), float(current_a), float(motor_position_rad))
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         cur = np.atleast_1d(np.asarray(current_a, dtype=float))
         phi = np.atleast_1d(np.asarray(motor_position_rad, dtype=float))
@@ -211,9 +210,9 @@ class OnlineEstimator:
             self._contact(c, i)
         stopped = c.moving and d != 1
         c.moving = d == 1
-        if c.contact and not c.classified and c.attempts < self.settings.max_attempts:
-            if c.env_nmm >= c.next_try_nmm or (stopped and c.attempts > 0):
-                self._try_classify(c, i)
+        waiting = c.contact and not c.classified and c.attempts < self.settings.max_attempts
+        if waiting and (c.env_nmm >= c.next_try_nmm or (stopped and c.attempts > 0)):
+            self._try_classify(c, i)
 
     def _start_closing(self, i: int) -> None:
         buf, cfg = self._buf, self.ctx.settings
@@ -258,9 +257,7 @@ class OnlineEstimator:
         zero-phase filter over what has come), with the stream's rest position."""
         lo, hi = c.seg_start, i + 1
         t, cur, phi = (self._buf.view(n, lo, hi).copy() for n in ("t", "cur", "phi"))
-        d = actuation_arrays(
-            t, cur, phi, self.cfg, rest_motor_position_rad=self._causal.phi_rest
-        )
+        d = actuation_arrays(t, cur, phi, self.cfg, rest_motor_position_rad=self._causal.phi_rest)
         return t, cur, phi, d["ta_nmm"], d["theta_a_rad"], d["direction"]
 
     def _forward(self, arrays: tuple[np.ndarray, ...]) -> ForwardMotion | None:

@@ -1,0 +1,167 @@
+"""`softcontact watch`: replay, stdin, several fingers, --follow on a growing file, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tests.online.online_helpers import closing
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE_LOGS = ROOT / "sample_logs" / "logs"
+
+
+def _cli(*args: str, stdin: bytes | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "softcontact.cli", *args],
+        input=stdin,
+        capture_output=True,
+        timeout=300,
+    )
+
+
+def _csv_text(link=7, fraction=0.8, drive="ramp") -> tuple[list[str], float]:
+    t, cur, phi, truth = closing(link, fraction, drive)
+    rows = [
+        f"{a!r},{b!r},{c!r}"
+        for a, b, c in zip(t.tolist(), cur.tolist(), phi.tolist(), strict=False)
+    ]
+    return ["time_s,current_a,position_rad", *rows], truth.t_contact_s
+
+
+def test_replay_csv_jsonl(tmp_path):
+    lines, t_true = _csv_text()
+    log = tmp_path / "c.csv"
+    log.write_text("\n".join(lines) + "\n")
+    r = _cli("watch", str(log), "--jsonl")
+    assert r.returncode == 0, r.stderr
+    events = [json.loads(x) for x in r.stdout.decode().splitlines()]
+    assert [e["event"] for e in events][:2] == ["contact", "classified"]
+    assert abs(events[0]["t_s"] - t_true) < 0.01
+    assert events[1]["phalanx"] == "DIP"
+
+
+def test_stdin_csv():
+    lines, _ = _csv_text()
+    r = _cli("watch", "-", "--jsonl", stdin=("\n".join(lines) + "\n").encode())
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(x)["event"] for x in r.stdout.decode().splitlines()][:1] == ["contact"]
+
+
+def test_four_finger_mcap_each_finger_on_its_own():
+    """The four-finger sample log: every finger's events, each named by its finger."""
+    r = _cli("watch", str(SAMPLE_LOGS / "hand_023.mcap"), "--jsonl")
+    assert r.returncode == 0, r.stderr
+    events = [json.loads(x) for x in r.stdout.decode().splitlines()]
+    fingers = {e["finger"] for e in events}
+    assert len(fingers) >= 2, events
+    for f in fingers:  # per finger, contact precedes its classification
+        kinds = [e["event"] for e in events if e["finger"] == f]
+        if "classified" in kinds and "contact" in kinds:
+            assert kinds.index("contact") < kinds.index("classified")
+
+
+def test_follow_prints_the_contact_before_the_log_ends(tmp_path):
+    """A writer process appends a closing at real-time pace; `watch --follow` prints the
+    contact while the file is still growing, and Ctrl-C ends it with exit 0."""
+    lines, _ = _csv_text()
+    src = tmp_path / "source.csv"
+    src.write_text("\n".join(lines) + "\n")
+    log = tmp_path / "growing.csv"
+    log.write_text(lines[0] + "\n")
+    writer = subprocess.Popen(
+        [sys.executable, "-c", _WRITER, str(src), str(log)],
+    )
+    watch = subprocess.Popen(
+        [sys.executable, "-m", "softcontact.cli", "watch", str(log), "--follow", "--jsonl"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        line = watch.stdout.readline()
+        event = json.loads(line)
+        assert event["event"] == "contact"
+        assert writer.poll() is None, "the writer had finished before the contact was printed"
+        last_t = float(log.read_text().rstrip("\n").rsplit("\n", 1)[-1].split(",")[0])
+        assert last_t < float(lines[-1].split(",")[0])
+    finally:
+        writer.kill()
+        writer.wait()
+    time.sleep(0.3)
+    watch.send_signal(signal.SIGINT)
+    _, err = watch.communicate(timeout=60)
+    assert watch.returncode == 0, err
+    assert b"Traceback" not in err
+
+
+#: Appends the source file's rows to the log in blocks of 50 (0.05 s of samples) every
+#: 0.08 s: a little slower than real time (about 11 s for the whole closing).
+_WRITER = """
+import sys, time
+src, dst = sys.argv[1], sys.argv[2]
+rows = open(src).read().splitlines()[1:]
+with open(dst, "a") as f:
+    for i in range(0, len(rows), 50):
+        f.write("\\n".join(rows[i:i + 50]) + "\\n")
+        f.flush()
+        time.sleep(0.08)
+time.sleep(60)
+"""
+
+
+def test_bad_cell_one_line_error(tmp_path):
+    lines, _ = _csv_text()
+    lines[500] = "1.0,abc,2.0"
+    log = tmp_path / "bad.csv"
+    log.write_text("\n".join(lines) + "\n")
+    r = _cli("watch", str(log))
+    err = r.stderr.decode()
+    assert r.returncode == 1
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "bad.csv: line 501: column 'current_a': 'abc' is not a number" in err
+
+
+def test_time_backwards_one_line_error(tmp_path):
+    lines, _ = _csv_text()
+    lines[300], lines[301] = lines[301], lines[300]
+    log = tmp_path / "back.csv"
+    log.write_text("\n".join(lines) + "\n")
+    r = _cli("watch", str(log))
+    err = r.stderr.decode()
+    assert r.returncode == 1 and err.count("\n") == 1, err
+    assert "back.csv" in err and "time does not increase" in err
+
+
+def test_missing_file_and_column(tmp_path):
+    r = _cli("watch", str(tmp_path / "none.csv"))
+    assert r.returncode == 2 and b"none.csv: no such file" in r.stderr
+    log = tmp_path / "cols.csv"
+    log.write_text("t,i,p\n0,0,0\n")
+    r = _cli("watch", str(log))
+    assert r.returncode == 1 and b"cols.csv: line 1: missing column 'time_s'" in r.stderr
+    assert r.stderr.count(b"\n") == 1
+
+
+def test_mcap_replay_matches_csv_replay(tmp_path):
+    """A sample MCAP replays to the events of the same samples given as arrays."""
+    from softcontact.config import load_pipeline
+    from softcontact.ingest.backends import backend_for
+    from tests.online.online_helpers import online
+
+    path = SAMPLE_LOGS / "closing_002.mcap"
+    tbl = backend_for(path).read(path, load_pipeline(), "x").table
+    t, cur, phi = (tbl.column(c).to_numpy() for c in ("t_s", "current_a", "motor_position_rad"))
+    expected = [e.to_dict() for e in online(t, cur, phi, chunk=1000)]
+    r = _cli("watch", str(path), "--jsonl")
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(x) for x in r.stdout.decode().splitlines()] == json.loads(
+        json.dumps(expected)
+    )
+    assert np.all(np.diff(t) > 0) and os.path.getsize(path) > 0
