@@ -77,6 +77,39 @@ def _window_close_s(ctx, df, est) -> float:
     return float("nan")
 
 
+def _online(cfg, t, cur, phi, chunk: int) -> tuple[list, float]:
+    """The events of the online estimator fed ``chunk`` samples per update, and its cost
+    per sample (µs)."""
+    on = OnlineEstimator(cfg)
+    ev = []
+    t0 = time.perf_counter()
+    if chunk == 1:
+        for a, b, c in zip(t.tolist(), cur.tolist(), phi.tolist(), strict=True):
+            ev += on.update(a, b, c)
+    else:
+        for i in range(0, t.size, chunk):
+            ev += on.update(t[i : i + chunk], cur[i : i + chunk], phi[i : i + chunk])
+    ev += on.finish()
+    return ev, (time.perf_counter() - t0) / t.size * 1e6
+
+
+def _cost(cfg, n: int) -> tuple[float, float]:
+    """The per-sample cost (µs) with 1 and 100 samples per update, in this one process
+    (the pool's workers share the cores), on the first ``n`` nominal closings."""
+    rng = np.random.default_rng(5000)
+    us = {1: [], 100: []}
+    for _ in range(n):
+        try:
+            s = simulate_closing(cfg, **_draw(rng), seed=int(rng.integers(1 << 30)))
+        except ModelError:
+            continue
+        # ``OnlineEstimator`` builds (or takes from its cache) the estimator context first.
+        _online(cfg, s.t_s[:100], s.current_a[:100], s.position_rad[:100], 1)
+        for chunk in us:
+            us[chunk].append(_online(cfg, s.t_s, s.current_a, s.position_rad, chunk)[1])
+    return float(np.mean(us[1])), float(np.mean(us[100]))
+
+
 def _one(job: tuple) -> dict:
     cfg, seed, sim_kw, cfg_kw = job
     rng = np.random.default_rng(seed)
@@ -138,6 +171,9 @@ def _one(job: tuple) -> dict:
         on_ph=c.get("phalanx"),
         on_dip=c.get("dip_position"),
         t_contact_emit=contact[0].emitted_at_s if contact else float("nan"),
+        trig=contact[0].data.get("trigger") if contact else "",
+        drive=draw["drive"],
+        link=draw["link"],
         t_cls_emit=cls[0].emitted_at_s if cls else float("nan"),
     )
     return out
@@ -175,8 +211,6 @@ TARGETS = (
     ("dip", ">=", 0.97),
     ("lat_ms", "<=", 60.0),
     ("cls_ms", "<=", 50.0),
-    ("us_1", "<=", 20.0),
-    ("us_100", "<=", 20.0),
 )
 
 
@@ -195,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     print("== online estimator against offline `estimate` (simulated closings, 1 kHz)")
     print(
         f"{'corpus':<26} {'n':>4} {'detect':>7} {'spur':>6} {'phalanx':>7} {'DIP A/B':>7} "
-        f"{'contact ms':>10} {'p90':>6} {'classif ms':>10} {'p90':>6} {'us/1':>6} {'us/100':>6}"
+        f"{'contact ms':>10} {'p90':>6} {'classif ms':>10} {'p90':>6}"
     )
     for k, (label, sim_kw, cfg_kw) in enumerate(VARIANTS):
         m = n if k == 0 else max(n // 4, 10)
@@ -206,12 +240,17 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{label:<26} {f['n']:>4} {f['det']:>7.1%} {f['spurious']:>6.1%} "
             f"{f['phalanx']:>7.1%} {f['dip']:>7.1%} {f['lat_ms']:>10.0f} {f['lat90_ms']:>6.0f} "
-            f"{f['cls_ms']:>10.0f} {f['cls90_ms']:>6.0f} {f['us_1']:>6.1f} {f['us_100']:>6.1f}"
-            f"  {_verdict(f)}"
+            f"{f['cls_ms']:>10.0f} {f['cls90_ms']:>6.0f}  {_verdict(f)}"
         )
+    us1, us100 = _cost(cfg, 20 if opts.quick else 40)
+    ok = max(us1, us100) <= 20.0
+    print(
+        f"cost per sample, one process: {us1:.1f} us (1 sample per update), {us100:.1f} us "
+        f"(100 per update), target <= 20 us: {'met' if ok else 'MISSED'}"
+    )
     print(
         "targets: detect >= 99 %, phalanx >= 98 %, DIP A/B >= 97 %, contact latency <= 60 ms "
-        "(median), classified <= 50 ms after the K_c window (median), <= 20 us per sample\n"
+        "(median), classified <= 50 ms after the K_c window (median)\n"
         "spur: closings with a `contact` event that offline does not confirm"
     )
     return 0

@@ -10,8 +10,9 @@ what came after it:
   below the pre-window's over ``speed_drop`` but above ``min_speed_fraction`` of it (a
   pause, a hold, a stall or a reversal brings it to zero or below instead);
 - **the torque rises faster at the same speed**: over the last ``post_window_s`` the
-  finger keeps its speed and T_a's slope, less ``z`` standard errors, exceeds
-  ``stiffening`` × the pre-window's.
+  finger keeps its speed, the motor turns forward throughout, and T_a's slope, less ``z``
+  standard errors, exceeds ``stiffening`` × the pre-window's, or T_a lies on average
+  ``z_departure`` standard errors above the pre-window's line T_a(θ_a).
 
 Either must hold at every grid point for ``persist_s``; the pre-window must lie where every
 joint turns and the motor moves forward throughout. The detector only decides when to look:
@@ -37,13 +38,14 @@ class DetectorSettings:
 
     grid_s: float = 0.005
     pre_window_s: float = 0.15
-    post_window_s: float = 0.05
+    post_window_s: float = 0.1
     speed_window_s: float = 0.01
     persist_s: float = 0.03
     speed_drop: float = 1.4
     min_speed_fraction: float = 0.025
     stiffening: float = 1.5
     z: float = 3.0
+    z_departure: float = 4.0
     #: Correlation of the filtered signals: the slope SE is inflated by √(fs / (2·f_c)).
     cutoff_hz: float = 25.0
 
@@ -77,6 +79,8 @@ class Stiffening:
         self.v_min = 5.0 * ctx.moving_velocity_rad_s
         self.start = 0
         self.passed = 0
+        #: The last test passed: ``slowing`` or ``stiffening``.
+        self.reason = ""
 
     def reset(self, start: int) -> None:
         """A new closing whose segment starts at sample ``start``."""
@@ -94,29 +98,56 @@ class Stiffening:
         lo = i + 1 - self.n_pre - self.n_post
         if lo < max(self.start, buf.start):
             return False
-        ok = self._evaluate(buf, lo, i + 1)
-        self.passed = self.passed + 1 if ok else 0
+        why = self._evaluate(buf, lo, i + 1)
+        self.passed = self.passed + 1 if why else 0
+        if why:
+            self.reason = why
         return self.passed >= self.needed
 
-    def _evaluate(self, buf: SampleBuffer, lo: int, hi: int) -> bool:
+    def _evaluate(self, buf: SampleBuffer, lo: int, hi: int) -> str:
+        """``slowing`` or ``stiffening`` when the grid point passes, else ""."""
         mid = hi - self.n_post
         th_pre = buf.view("th", lo, mid)
         if th_pre[0] < self.theta_region or not (buf.view("dir", lo, mid) == 1).all():
-            return False
+            return ""
         t = buf.view("t", lo, hi)
         t = t - t[-1]
         th, ta = buf.view("th", lo, hi), buf.view("ta", lo, hi)
         n = self.n_pre
         v_pre, _ = _slope(t[:n], th[:n])
-        r_pre, _ = _slope(t[:n], ta[:n])
+        r_pre, se_pre = _slope(t[:n], ta[:n])
         if not (v_pre > self.v_min and r_pre > 0):
-            return False
+            return ""
         s = self.s
         v_now, _ = _slope(t[-self.n_speed :], th[-self.n_speed :])
         if v_pre * s.min_speed_fraction < v_now < v_pre / s.speed_drop:
-            return True
+            return "slowing"
         v_post, _ = _slope(t[n:], th[n:])
-        r_post, r_se = _slope(t[n:], ta[n:])
-        if not v_post > v_pre / s.speed_drop:
+        # The same speed, and the motor turning forward throughout (a standstill changes the
+        # friction current, hence T_a, at a fixed θ_a).
+        if not v_post > v_pre / s.speed_drop or not (buf.view("dir", mid, hi) == 1).all():
+            return ""
+        r_post, se_post = _slope(t[n:], ta[n:])
+        # The torque's slope after over before, at the speeds measured: both slopes' errors.
+        k = s.stiffening * v_post / v_pre
+        se = self.inflation * math.hypot(se_post, k * se_pre)
+        if r_post - k * r_pre > s.z * se:
+            return "stiffening"
+        return "departure" if self._departure(th[:n], ta[:n], th[n:], ta[n:]) else ""
+
+    def _departure(
+        self, th0: np.ndarray, ta0: np.ndarray, th1: np.ndarray, ta1: np.ndarray
+    ) -> bool:
+        """Whether T_a after the pre-window lies above the pre-window's line T_a(θ_a) on
+        average, by ``z`` standard errors (a stiffening too gentle for the slopes to tell
+        within ``post_window_s``: an MCP contact under a servo)."""
+        b, _ = _slope(th0, ta0)
+        if not b > 0:
             return False
-        return r_post - s.z * self.inflation * r_se > s.stiffening * r_pre * (v_post / v_pre)
+        m0, m1 = float(th0.mean()), float(th1.mean())
+        resid = ta0 - ta0.mean() - b * (th0 - m0)
+        sd = math.sqrt(float(resid @ resid) / max(th0.size - 2, 1))
+        sxx = float((th0 - m0) @ (th0 - m0))
+        excess = float(ta1.mean()) - float(ta0.mean()) - b * (m1 - m0)
+        se = self.inflation * sd * math.sqrt(1 / th1.size + 1 / th0.size + (m1 - m0) ** 2 / sxx)
+        return excess > self.s.z_departure * se

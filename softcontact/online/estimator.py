@@ -53,7 +53,8 @@ from softcontact.signal.actuation import actuation_arrays
 
 __all__ = ["OnlineEstimator", "OnlineSettings"]
 
-_SCALARS = (float, int, np.floating, np.integer)
+#: Scalar types of the 1-sample fast path (anything else goes through numpy).
+_FAST = frozenset({float, int, np.float64, np.float32, np.int64, np.int32})
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,8 @@ class OnlineEstimator:
 
     def update(self, t_s: Any, current_a: Any, motor_position_rad: Any) -> list[Event]:
         """Feed samples; the events they made certain, in order."""
-        if all(isinstance(v, _SCALARS) for v in (t_s, current_a, motor_position_rad)):
+        fast = _FAST
+        if type(t_s) in fast and type(current_a) in fast and type(motor_position_rad) in fast:
             return self._update1(float(t_s), float(current_a), float(motor_position_rad))
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         cur = np.atleast_1d(np.asarray(current_a, dtype=float))
@@ -144,12 +146,10 @@ class OnlineEstimator:
 
     def _update1(self, t: float, cur: float, phi: float) -> list[Event]:
         """One sample, without numpy (the fast path of a 1 kHz control loop)."""
-        n0 = self._buf.stop
-        for name, v in (("t_s", t), ("current_a", cur), ("motor_position_rad", phi)):
-            if not math.isfinite(v):
-                raise InputError(f"sample {n0}: {name} is not finite")
+        if not (math.isfinite(t) and math.isfinite(cur) and math.isfinite(phi)):
+            self._check(np.array([t]), np.array([cur]), np.array([phi]))
         if not t > self._last_t:
-            raise InputError(f"sample {n0}: time does not increase")
+            raise InputError(f"sample {self._buf.stop}: time does not increase")
         self._last_t = t
         self._buf.append1(t, cur, phi)
         for th, ta, d in self._causal.step(t, cur, phi):
@@ -294,6 +294,7 @@ class OnlineEstimator:
                 "t_s": float(fm.tt[cp.idx]),
                 "ta_nmm": meas.ta_c_nmm,
                 "theta_a_rad": meas.theta_c_rad,
+                "trigger": self._det.reason,
             },
         )
 
@@ -344,6 +345,7 @@ class OnlineEstimator:
                     "t_s": est.t_contact_s,
                     "ta_nmm": est.ta_contact_nmm,
                     "theta_a_rad": est.theta_a_contact_rad,
+                    "trigger": "closing end",
                 },
             )
         if c.contact:
