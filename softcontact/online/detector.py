@@ -12,7 +12,9 @@ what came after it:
 - **the torque rises faster at the same speed**: over the last ``post_window_s`` the
   finger keeps its speed, the motor turns forward throughout, and T_a's slope, less ``z``
   standard errors, exceeds ``stiffening`` × the pre-window's, or T_a lies on average
-  ``z_departure`` standard errors above the pre-window's line T_a(θ_a).
+  ``z_departure`` standard errors above the line T_a(θ_a) of up to ``reference_s`` before
+  the post-window (a longer reference than the slopes', so that a gentle stiffening is
+  seen before the reference slides over it).
 
 Either must hold at every grid point for ``persist_s``; the pre-window must lie where every
 joint turns and the motor moves forward throughout. The detector only decides when to look:
@@ -46,6 +48,8 @@ class DetectorSettings:
     stiffening: float = 1.5
     z: float = 3.0
     z_departure: float = 4.0
+    #: The longest reference line of the departure test (s).
+    reference_s: float = 1.0
     #: Correlation of the filtered signals: the slope SE is inflated by √(fs / (2·f_c)).
     cutoff_hz: float = 25.0
 
@@ -73,6 +77,7 @@ class Stiffening:
         self.n_pre = max(8, round(s.pre_window_s / dt))
         self.n_post = max(4, round(s.post_window_s / dt))
         self.n_speed = max(3, round(s.speed_window_s / dt))
+        self.n_reference = max(self.n_pre, round(s.reference_s / dt))
         self.needed = max(1, math.ceil(s.persist_s / (self.grid * dt)))
         self.inflation = math.sqrt(max(1.0, 1.0 / (dt * 2.0 * s.cutoff_hz)))
         self.theta_region = ctx.theta_break_rad + 0.03
@@ -133,7 +138,17 @@ class Stiffening:
         se = self.inflation * math.hypot(se_post, k * se_pre)
         if r_post - k * r_pre > s.z * se:
             return "stiffening"
-        return "departure" if self._departure(th[:n], ta[:n], th[n:], ta[n:]) else ""
+        a = self._reference_start(buf, mid)
+        th0, ta0 = buf.view("th", a, mid), buf.view("ta", a, mid)
+        return "departure" if self._departure(th0, ta0, th[n:], ta[n:]) else ""
+
+    def _reference_start(self, buf: SampleBuffer, mid: int) -> int:
+        """The start of the departure test's reference: up to ``reference_s`` before
+        ``mid``, where every joint turns and the motor turned forward throughout."""
+        a = max(self.start, buf.start, mid - self.n_reference)
+        ok = (buf.view("dir", a, mid) == 1) & (buf.view("th", a, mid) >= self.theta_region)
+        bad = np.flatnonzero(~ok)
+        return a + int(bad[-1]) + 1 if bad.size else a
 
     def _departure(
         self, th0: np.ndarray, ta0: np.ndarray, th1: np.ndarray, ta1: np.ndarray
