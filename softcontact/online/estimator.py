@@ -39,8 +39,10 @@ from softcontact.estimate.detect import (
     FingerEstimate,
     ForwardMotion,
     _closing_span,
+    _fill_contact,
     _forward_motion,
     _measure_contact,
+    _measured_kc,
     _refine,
     estimate_finger,
 )
@@ -84,6 +86,8 @@ class _Closing:
     next_try_nmm: float = math.inf
     env_nmm: float = -math.inf
     contact_env_nmm: float = math.nan
+    #: The sample of the contact instant the trigger located (absolute).
+    contact_sample: int = -1
     moving: bool = False
 
 
@@ -285,6 +289,7 @@ class OnlineEstimator:
         )  # fmt: skip
         meas = _measure_contact(self.ctx, fm, cp.idx, cfg.kc_window_nmm)
         c.contact = True
+        c.contact_sample = c.seg_start + int(fm.idx[cp.idx])
         c.contact_env_nmm = float(fm.env[cp.idx])
         c.next_try_nmm = c.contact_env_nmm + cfg.kc_window_nmm + self.settings.retry_nmm
         self._emit(
@@ -309,13 +314,41 @@ class OnlineEstimator:
         est, arrays = self._estimate(c, i)
         c.next_try_nmm = c.env_nmm + self.settings.retry_nmm
         if not est.contact_detected or est.status == "too_short":
-            return
+            # The offline scan confirms a stiffening over ``detect_window_nmm`` after it,
+            # which the closing so far may not have yet: measure the contact located.
+            est = self._measured_at_contact(c, arrays)
+            if est is None:
+                return
         if not self._window_final(est, arrays):
             # The longer window of an MCP/PIP-range contact: look again once it is there.
             c.attempts -= 1
             c.next_try_nmm = c.contact_env_nmm + self.ctx.settings.kc_window_soft_nmm
             return
         self._classified(c, i, est)
+
+    def _measured_at_contact(
+        self, c: _Closing, arrays: tuple[np.ndarray, ...]
+    ) -> FingerEstimate | None:
+        """The offline K_c measurement and classification (:func:`_measured_kc`,
+        :func:`_fill_contact`) at the change point refined from the instant ``contact``
+        located; None while its K_c window is incomplete or its stiffening did not hold."""
+        fm = self._forward(arrays)
+        if fm is None or c.contact_sample < 0:
+            return None
+        cfg = self.ctx.settings
+        found = int(np.clip(np.searchsorted(fm.idx, c.contact_sample - c.seg_start), 0, None))
+        if found >= fm.thf.size:
+            return None
+        cp = _refine(
+            found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
+            cfg.pre_window_nmm, cfg.kc_window_nmm,
+        )  # fmt: skip
+        meas = _measured_kc(self.ctx, fm, cp)
+        if meas.outcome != "ok":
+            return None
+        est = FingerEstimate(traces={"segment": np.zeros(arrays[0].size, dtype=np.int8)})
+        _fill_contact(est, self.ctx, fm, meas)
+        return est
 
     def _window_final(self, est: FingerEstimate, arrays: tuple[np.ndarray, ...]) -> bool:
         """Whether more samples could change the K_c window: an MCP/PIP-range K_c is

@@ -165,3 +165,27 @@ def test_mcap_replay_matches_csv_replay(tmp_path):
         json.dumps(expected)
     )
     assert np.all(np.diff(t) > 0) and os.path.getsize(path) > 0
+
+
+def test_follow_mcap_growing(tmp_path):
+    """An MCAP file written in two parts: the events come once the second part is there."""
+    src = (SAMPLE_LOGS / "closing_002.mcap").read_bytes()
+    log = tmp_path / "growing.mcap"
+    log.write_bytes(src[: len(src) // 3])
+    watch = subprocess.Popen(
+        [sys.executable, "-m", "softcontact.cli", "watch", str(log), "--follow", "--jsonl"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    time.sleep(3.0)
+    with open(log, "ab") as f:
+        f.write(src[len(src) // 3 :])
+    kinds = []
+    while "classified" not in kinds:
+        line = watch.stdout.readline()
+        assert line, watch.stderr.read()
+        kinds.append(json.loads(line)["event"])
+    assert kinds[0] == "contact"
+    watch.send_signal(signal.SIGINT)
+    _, err = watch.communicate(timeout=60)
+    assert watch.returncode == 0, err
