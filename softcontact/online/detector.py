@@ -8,7 +8,9 @@ what came after it:
 
 - **the finger slows and keeps moving**: θ_a's speed over the last ``speed_window_s`` is
   below the pre-window's over ``speed_drop`` but above ``min_speed_fraction`` of it (a
-  pause, a hold, a stall or a reversal brings it to zero or below instead);
+  pause, a hold, a stall or a reversal brings it to zero or below instead), and at least
+  ``steady`` × its speed over the window before (a lagged finger creeping to a stop after
+  the drive stopped slows on and on);
 - **the torque rises faster at the same speed**: over the last ``post_window_s`` the
   finger keeps its speed, the motor turns forward throughout, and T_a's slope, less ``z``
   standard errors, exceeds ``stiffening`` × the pre-window's, or T_a lies on average
@@ -44,6 +46,8 @@ class DetectorSettings:
     speed_window_s: float = 0.01
     persist_s: float = 0.03
     speed_drop: float = 1.4
+    #: The slower speed must hold: at least this fraction of the speed just before.
+    steady: float = 0.7
     min_speed_fraction: float = 0.025
     stiffening: float = 1.5
     z: float = 3.0
@@ -124,9 +128,14 @@ class Stiffening:
         if not (v_pre > self.v_min and r_pre > 0):
             return ""
         s = self.s
-        v_now, _ = _slope(t[-self.n_speed :], th[-self.n_speed :])
+        ns = self.n_speed
+        v_now, _ = _slope(t[-ns:], th[-ns:])
         if v_pre * s.min_speed_fraction < v_now < v_pre / s.speed_drop:
-            return "slowing"
+            # A steady slower speed, not one still decaying (a lagged finger creeping to a
+            # stop after the drive stopped).
+            v_before, _ = _slope(t[-2 * ns : -ns], th[-2 * ns : -ns])
+            if v_now >= s.steady * v_before:
+                return "slowing"
         v_post, _ = _slope(t[n:], th[n:])
         # The same speed, and the motor turning forward throughout (a standstill changes the
         # friction current, hence T_a, at a fixed θ_a).
