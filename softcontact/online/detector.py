@@ -9,8 +9,8 @@ what came after it:
 - **the finger slows and keeps moving**: θ_a's speed over the last ``speed_window_s`` is
   below the pre-window's over ``speed_drop`` but above ``min_speed_fraction`` of it (a
   pause, a hold, a stall or a reversal brings it to zero or below instead), and at least
-  ``steady`` × its speed over the window before (a lagged finger creeping to a stop after
-  the drive stopped slows on and on);
+  ``steady`` × its speed over the window before when the finger has a lag (a lagged finger
+  creeping to a stop after the drive stopped slows on and on);
 - **the torque rises faster at the same speed**: over the last ``post_window_s`` the
   finger keeps its speed, the motor turns forward throughout, and T_a's slope, less ``z``
   standard errors, exceeds ``stiffening`` × the pre-window's, or T_a lies on average
@@ -46,7 +46,8 @@ class DetectorSettings:
     speed_window_s: float = 0.01
     persist_s: float = 0.03
     speed_drop: float = 1.4
-    #: The slower speed must hold: at least this fraction of the speed just before.
+    #: For a lagged finger (``finger.lag_time_constant_s`` > 0) the slower speed must hold:
+    #: at least this fraction of the speed just before (a finger without lag stops at once).
     steady: float = 0.7
     min_speed_fraction: float = 0.025
     stiffening: float = 1.5
@@ -86,6 +87,7 @@ class Stiffening:
         self.inflation = math.sqrt(max(1.0, 1.0 / (dt * 2.0 * s.cutoff_hz)))
         self.theta_region = ctx.theta_break_rad + 0.03
         self.v_min = 5.0 * ctx.moving_velocity_rad_s
+        self.steady = s.steady if ctx.lag_s > 0 else 0.0
         self.start = 0
         self.passed = 0
         #: The last test passed: ``slowing`` or ``stiffening``.
@@ -133,8 +135,10 @@ class Stiffening:
         if v_pre * s.min_speed_fraction < v_now < v_pre / s.speed_drop:
             # A steady slower speed, not one still decaying (a lagged finger creeping to a
             # stop after the drive stopped).
+            if self.steady <= 0:
+                return "slowing"
             v_before, _ = _slope(t[-2 * ns : -ns], th[-2 * ns : -ns])
-            if v_now >= s.steady * v_before:
+            if v_now >= self.steady * v_before:
                 return "slowing"
         v_post, _ = _slope(t[n:], th[n:])
         # The same speed, and the motor turning forward throughout (a standstill changes the
