@@ -205,6 +205,15 @@ class EstimateConfig:
     #: ``kc_window_nmm``. A value ≤ ``kc_window_nmm`` switches it off.
     kc_window_soft_nmm: float = 3.0
     soft_kc_ratio: float = 3.5
+    #: Longer K_c window (N·mm) for the other contacts (DIP range), used where it gives K_c a
+    #: smaller SD. The DIP keeps stiffening after contact, so its secant over this window
+    #: reads ``long_window_excess`` × the one over ``kc_window_nmm`` (the model's quasi-static
+    #: path: 1.07 ± 0.03 for 3 N·mm over objects of radius 4–25 mm, μ 0–0.6; docs/model.md
+    #: §7); K_c is that secant divided by the excess, with the excess's SD in its own. A
+    #: value ≤ ``kc_window_nmm`` switches it off.
+    kc_window_long_nmm: float = 3.0
+    long_window_excess: float = 1.07
+    long_window_excess_sd: float = 0.03
     #: ``secant``: the paper's ΔT_a/Δθ_a, a robust straight line over the window (reads a
     #: few % high on the DIP, whose stiffness keeps rising after contact). ``tangent``: the
     #: slope at the contact instant of a parabola joined to the preshaping line: unbiased,
@@ -213,6 +222,11 @@ class EstimateConfig:
     #: Torque rise after a candidate instant over which detection compares stiffness (N·mm);
     #: longer than the K_c window, so weak stiffness jumps stand out of heavy noise.
     detect_window_nmm: float = 3.0
+    #: Torque span before a candidate instant over which detection fits the preshaping slope
+    #: (N·mm). With every joint turning the free curve is a straight line, so a span longer
+    #: than ``pre_window_nmm`` costs no bias and makes the stiffness ratio's test far
+    #: stronger (its error is mostly the pre-contact slope's).
+    detect_pre_window_nmm: float = 3.0
     #: Minimum persistent departure from the free curve, in θ_a (rad), to call contact.
     detect_threshold_rad: float = 0.02
     #: The departure must persist for this torque increase (N·mm).
@@ -241,7 +255,10 @@ class EstimateConfig:
     #: DIP fraction boundary between position A and B (docs/formats.md: 0.6).
     dip_ab_boundary: float = 0.6
     #: DIP position (A/B) posterior below this: status ambiguous (the A/B call is still made).
-    min_dip_confidence: float = 0.8
+    #: On the bench's 13 corpora (286 DIP calls after calibrate) the wrong A/B calls had
+    #: posteriors up to 0.84: the posterior is overconfident where μ and the finger are
+    #: uncertain, so the bar is 0.9.
+    min_dip_confidence: float = 0.9
     #: Finger–object friction coefficients μ that K_c is classified under, with equal prior
     #: (docs/model.md §9): at each μ the contact sticks where its friction ratio allows and
     #: slips on the friction-cone edge elsewhere. ``[0.0]`` is the paper's frictionless
@@ -426,7 +443,11 @@ RANGES: dict[str, Range] = {
     "estimate.kc_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.kc_window_soft_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.soft_kc_ratio": Range(1e-3, 1000.0),
+    "estimate.kc_window_long_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.long_window_excess": Range(0.5, 2.0),
+    "estimate.long_window_excess_sd": Range(0.0, 1.0),
     "estimate.detect_window_nmm": Range(1e-3, 1000.0, "N·mm"),
+    "estimate.detect_pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.detect_threshold_rad": Range(1e-6, 10.0, "rad"),
     "estimate.detect_persist_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.min_motion_rad": Range(1e-6, 100.0, "rad"),

@@ -431,7 +431,14 @@ def _forward_motion(
 def _stiffness_scan(ctx: EstimatorContext, fm: ForwardMotion) -> StiffnessScan | str:
     """Step 2: a continuous hinge of T_a on θ_a at every candidate instant of the
     all-joints-turning region, and the significance of its stiffness ratio above
-    ``min_stiffness_ratio``; or why the closing is too short for it."""
+    ``min_stiffness_ratio``; or why the closing is too short for it.
+
+    The hinge's preshaping side spans ``pre_window_nmm``, whose z score locates the kink;
+    a candidate also passes on the z score of a preshaping side of
+    ``detect_pre_window_nmm`` (the free curve is straight there, and that slope's error is
+    most of the test's), which finds the weak MCP jump in heavy noise but peaks later than
+    the kink, so it does not locate it.
+    """
     cfg = ctx.settings
     m, r0, env = fm.thf.size, fm.r0, fm.env
     if m - r0 < 30:
@@ -439,16 +446,23 @@ def _stiffness_scan(ctx: EstimatorContext, fm: ForwardMotion) -> StiffnessScan |
     k = np.arange(r0 + 3, m - 3, max(1, (m - r0) // 400), dtype=np.int64)
     if k.size == 0:
         return "too few samples in the closing"
-    lo = np.maximum(_first_at_least(env, env[k] - cfg.pre_window_nmm), r0)
     reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
     hi = np.minimum(_first_at_least(env, env[k] + reach), m)
-    fit = hinge_scan(fm.thraw, fm.traw, k, lo, hi)
-    ratio = cfg.min_stiffness_ratio
-    se = np.sqrt(np.maximum(fit.var_slope_pre * ratio**2 + fit.var_slope_post, 1e-300))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z = (fit.slope_post - ratio * fit.slope_pre) / se
-    passing = np.flatnonzero(np.isfinite(z) & (z > cfg.min_significance) & (fit.slope_pre > 0))
-    return StiffnessScan(k, fit, z, passing)
+
+    def z_score(pre_nmm: float) -> tuple[HingeFit, FloatArray]:
+        lo = np.maximum(_first_at_least(env, env[k] - pre_nmm), r0)
+        fit = hinge_scan(fm.thraw, fm.traw, k, lo, hi)
+        ratio = cfg.min_stiffness_ratio
+        se = np.sqrt(np.maximum(fit.var_slope_pre * ratio**2 + fit.var_slope_post, 1e-300))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z = (fit.slope_post - ratio * fit.slope_pre) / se
+        return fit, np.where(np.isfinite(z) & (fit.slope_pre > 0), z, -np.inf)
+
+    fit, z = z_score(cfg.pre_window_nmm)
+    ok = z > cfg.min_significance
+    if cfg.detect_pre_window_nmm > cfg.pre_window_nmm:
+        ok |= z_score(cfg.detect_pre_window_nmm)[1] > cfg.min_significance
+    return StiffnessScan(k, fit, z, np.flatnonzero(ok))
 
 
 def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) -> Iterator[int]:
@@ -511,14 +525,7 @@ def _measure_contact(
         win = slice(pre.start, post.stop)
         kink = kink_fit(thraw[win], traw[win], x0=theta_c, curved=cfg.kc_fit == "tangent")
         k_meas, k_sd = kink.slope_post, kink.slope_post_sd
-    g, g_sd, note = 1.0, 0.0, ""
-    pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
-    if cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05:
-        g = pre_fit.slope / ctx.kt_nmm_per_rad
-        g_sd = _slope_sd(ctx, fm, pre, pre_fit) / ctx.kt_nmm_per_rad
-        if not 0.5 <= g <= 2.0:
-            note = f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
-            g, g_sd = 1.0, 0.0
+    g, g_sd, note = _preshaping_gain(ctx, fm, pre, pre_fit, tk)
     kc = k_meas / g
     kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
     # A stiffening that does not hold up over the K_c window is noise, not contact.
@@ -533,18 +540,55 @@ def _measure_contact(
     )
 
 
+def _preshaping_gain(
+    ctx: EstimatorContext, fm: ForwardMotion, pre: slice, pre_fit: LineFit, tk: float
+) -> tuple[float, float, str]:
+    """The gain correction g (± SD) of step 4: the preshaping slope before the contact over
+    the model's, or 1 with a note when it is off by more than 2×.
+
+    The slope is fitted over ``pre_window_nmm``, and over ``detect_pre_window_nmm`` when
+    that is longer, the log has it and the two agree within two standard errors of their
+    difference: the free curve is straight with every joint turning, so the longer span
+    costs no bias and cuts the slope's noise, which enters every K_c in heavy current noise.
+    Where they disagree (a lag's rounded breakpoints, a reversal), the short one is kept.
+    """
+    cfg = ctx.settings
+    thraw, traw, kt = fm.thraw, fm.traw, ctx.kt_nmm_per_rad
+    pre_span = float(thraw[pre].max() - thraw[pre].min()) if pre.stop > pre.start else 0.0
+    if not (cfg.self_calibrate and math.isfinite(pre_fit.slope) and pre_span >= 0.05):
+        return 1.0, 0.0, ""
+    slope, sd = pre_fit.slope, _slope_sd(ctx, fm, pre, pre_fit)
+    if cfg.detect_pre_window_nmm > cfg.pre_window_nmm:
+        lo = int(_first_at_least(fm.env, np.array([tk - cfg.detect_pre_window_nmm]))[0])
+        longer = slice(max(lo, fm.r0), pre.stop)
+        if longer.start < pre.start:
+            fit = line_fit(thraw[longer], traw[longer], x0=float(thraw[pre.stop - 1]))
+            l_sd = _slope_sd(ctx, fm, longer, fit)
+            se = math.sqrt(max(sd**2 - l_sd**2, 0.25 * sd**2))
+            if math.isfinite(fit.slope) and abs(fit.slope - slope) <= 2.0 * se:
+                slope, sd = fit.slope, l_sd
+    g = slope / kt
+    if not 0.5 <= g <= 2.0:
+        return 1.0, 0.0, f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
+    return g, sd / kt, ""
+
+
 def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> ContactMeasurement:
     """Step 4 with the window chosen by what was touched, and with the contact instant's own
     uncertainty in the SD.
 
-    The window: the paper's ``kc_window_nmm``, then, for a contact whose K_c is below
-    ``soft_kc_ratio`` × the preshaping stiffness (an MCP or PIP contact: its stiffness
-    barely rises after contact, so a longer secant adds little bias but averages far more
-    noise), the longer ``kc_window_soft_nmm`` when the log has it. The longer secant is
-    kept only if it agrees with the short one within two standard errors of their
-    difference (√(σ_short² − σ_long²), the short window's samples being part of the long
-    one's): a stiffness that changes over the longer window — a contact next to a joint
-    sliding onto the link before it, a second contact — is not the first-contact K_c.
+    The window: the paper's ``kc_window_nmm``, then a longer one when the log has it and it
+    agrees with the short one within two standard errors of their difference
+    (√(σ_short² − σ_long²), the short window's samples being part of the long one's): a
+    stiffness that changes over the longer window — a contact next to a joint sliding onto
+    the link before it, a second contact — is not the first-contact K_c.
+
+    - A contact whose K_c is below ``soft_kc_ratio`` × the preshaping stiffness (an MCP or
+      PIP contact: its stiffness barely rises after contact, so a longer secant adds little
+      bias but averages far more noise) takes ``kc_window_soft_nmm`` as it is.
+    - Any other (the DIP range) takes ``kc_window_long_nmm`` divided by the DIP's known
+      stiffening over it (``long_window_excess`` ± its SD), and only where that makes the SD
+      smaller: in heavy current noise, not in light.
 
     The instant: K_c is measured again from the first and the last instant the change
     point's profile likelihood keeps within one standard error (:func:`_refine`); half their
@@ -553,24 +597,71 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     the fit's SD alone would make a confident call of a K_c that is not that precise.
     """
     cfg = ctx.settings
-    meas = _measure_contact(ctx, fm, cp.idx, cfg.kc_window_nmm)
-    window = cfg.kc_window_nmm
-    soft = meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad
-    if meas.outcome == "ok" and soft and cfg.kc_window_soft_nmm > cfg.kc_window_nmm:
-        longer = _measure_contact(ctx, fm, cp.idx, cfg.kc_window_soft_nmm)
-        if longer.outcome == "ok":
-            var = meas.kc_sd_nmm_per_rad**2 - longer.kc_sd_nmm_per_rad**2
-            se = math.sqrt(max(var, 0.25 * meas.kc_sd_nmm_per_rad**2))
-            if abs(longer.kc_nmm_per_rad - meas.kc_nmm_per_rad) <= 2.0 * se:
-                meas, window = longer, cfg.kc_window_soft_nmm
+    base = _Window(cfg.kc_window_nmm)
+    meas, window = _measure_at(ctx, fm, cp.idx, base), base
+    if meas.outcome == "ok":
+        longer = _longer_window(cfg, meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad)
+        if longer is not None:
+            other = _measure_at(ctx, fm, cp.idx, longer)
+            if _agrees(meas, other, longer):
+                meas, window = other, longer
     if meas.outcome != "ok" or cp.hi <= cp.lo:
         return meas
-    ends = [_measure_contact(ctx, fm, i, window) for i in (cp.lo, cp.hi)]
+    ends = [_measure_at(ctx, fm, i, window) for i in (cp.lo, cp.hi)]
     kcs = [e.kc_nmm_per_rad for e in ends if e.outcome != "too_short"]
     if len(kcs) < 2 or not all(math.isfinite(k) for k in kcs):
         return meas
     spread = 0.5 * abs(kcs[1] - kcs[0])
     return replace(meas, kc_sd_nmm_per_rad=math.hypot(meas.kc_sd_nmm_per_rad, spread))
+
+
+@dataclass(frozen=True)
+class _Window:
+    """A K_c window: its torque rise, and how far its secant is expected to read above the
+    ``kc_window_nmm`` one (ratio, and that ratio's SD)."""
+
+    nmm: float
+    excess: float = 1.0
+    excess_sd: float = 0.0
+
+
+def _longer_window(cfg: EstimateConfig, soft: bool) -> _Window | None:
+    """The longer window a contact may take (soft: MCP/PIP range), or None when off."""
+    w = (
+        _Window(cfg.kc_window_soft_nmm)
+        if soft
+        else _Window(cfg.kc_window_long_nmm, cfg.long_window_excess, cfg.long_window_excess_sd)
+    )
+    return w if w.nmm > cfg.kc_window_nmm else None
+
+
+def _measure_at(
+    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, w: _Window
+) -> ContactMeasurement:
+    """:func:`_measure_contact` over window ``w``, brought back to the ``kc_window_nmm``
+    secant by the window's excess."""
+    m = _measure_contact(ctx, fm, kc_idx, w.nmm)
+    if m.outcome != "ok" or (w.excess == 1.0 and w.excess_sd == 0.0):
+        return m
+    kc = m.kc_nmm_per_rad / w.excess
+    sd = math.hypot(m.kc_sd_nmm_per_rad / w.excess, kc * w.excess_sd / w.excess)
+    return replace(m, kc_nmm_per_rad=kc, kc_sd_nmm_per_rad=sd)
+
+
+def _agrees(short: ContactMeasurement, long: ContactMeasurement, w: _Window) -> bool:
+    """The longer window's K_c may replace the short one's: it was measured, it agrees
+    within two standard errors of the difference, and (where it rests on an excess) it is
+    the more precise."""
+    if long.outcome != "ok":
+        return False
+    s_sd, l_sd = short.kc_sd_nmm_per_rad, long.kc_sd_nmm_per_rad
+    if w.excess_sd > 0.0 and not l_sd < s_sd:
+        return False
+    excess_sd = long.kc_nmm_per_rad * w.excess_sd / w.excess  # its part of the long's SD
+    fit_sd = math.sqrt(max(l_sd**2 - excess_sd**2, 0.0))
+    var = s_sd**2 - fit_sd**2
+    se = math.sqrt(max(var, 0.25 * s_sd**2) + excess_sd**2)
+    return abs(long.kc_nmm_per_rad - short.kc_nmm_per_rad) <= 2.0 * se
 
 
 def _fill_contact(
