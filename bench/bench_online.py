@@ -13,8 +13,8 @@ offline ``contact_detected``) and the share of closings where a ``contact`` even
 emitted that offline does not confirm; phalanx and DIP A/B agreement where both detected;
 median ``contact`` latency (``emitted_at_s`` − the simulator's true contact time);
 ``classified`` latency after the K_c window closes (the sample where offline's torque rise
-over its contact instant reaches the window: 1.5 N·mm, or 3 N·mm for an MCP/PIP-range K_c
-when the closing has it); the per-sample cost with 1 and with 100 samples per update.
+over its contact instant reaches the window it measured K_c over: 1.5 N·mm, or 3 N·mm where
+it takes the longer window); the per-sample cost with 1 and with 100 samples per update.
 
     python bench/bench_online.py [--quick] [--n 200]
 """
@@ -36,7 +36,14 @@ sys.path.insert(0, str(ROOT))
 from softcontact.config import PipelineConfig, load_pipeline  # noqa: E402
 from softcontact.errors import ModelError  # noqa: E402
 from softcontact.estimate.commands import _context, estimate_closings  # noqa: E402
-from softcontact.estimate.detect import _closing_span, _forward_motion  # noqa: E402
+from softcontact.estimate.detect import (  # noqa: E402
+    _agrees,
+    _closing_span,
+    _forward_motion,
+    _longer_window,
+    _measure_at,
+    _Window,
+)
 from softcontact.online import OnlineEstimator  # noqa: E402
 from softcontact.signal.actuation import actuation_table  # noqa: E402
 from softcontact.sim.commands import simulate_closing  # noqa: E402
@@ -62,19 +69,22 @@ def _draw(rng: np.random.Generator) -> dict:
 
 
 def _window_close_s(ctx, df, est) -> float:
-    """When offline's K_c window after its contact instant closes (module docstring)."""
+    """When the K_c window offline measured its K_c over closes: the sample where its
+    torque rise over the contact instant reaches the window (the longer one where
+    :func:`_measured_kc` takes it)."""
     t, cur, phi = (df[c].to_numpy() for c in ("t_s", "current_a", "motor_position_rad"))
     th, ta, d = (df[c].to_numpy() for c in ("theta_a_rad", "ta_nmm", "direction"))
     i0, i_end, th_raw = _closing_span(ctx, phi, th)
     fm = _forward_motion(ctx, t, cur, ta, th, d.astype(float), th_raw, i0, i_end)
-    k = int(np.searchsorted(fm.tt, est.t_contact_s))
+    k = min(int(np.searchsorted(fm.tt, est.t_contact_s)), fm.tt.size - 1)
     s = ctx.settings
-    soft = est.kc_measured_nmm_per_rad < s.soft_kc_ratio * ctx.kt_nmm_per_rad
-    for w in ([s.kc_window_soft_nmm] if soft else []) + [s.kc_window_nmm]:
-        j = int(np.searchsorted(fm.env, fm.env[k] + w))
-        if j < fm.tt.size:
-            return float(fm.tt[j])
-    return float("nan")
+    base = _Window(s.kc_window_nmm)
+    short = _measure_at(ctx, fm, k, base)
+    w = _longer_window(s, short.kc_nmm_per_rad < s.soft_kc_ratio * ctx.kt_nmm_per_rad)
+    if w is not None and not _agrees(short, _measure_at(ctx, fm, k, w), w):
+        w = None
+    j = int(np.searchsorted(fm.env, fm.env[k] + (w or base).nmm))
+    return float(fm.tt[j]) if j < fm.tt.size else float("nan")
 
 
 def _online(cfg, t, cur, phi, chunk: int) -> tuple[list, float]:

@@ -41,6 +41,7 @@ from softcontact.estimate.detect import (
     _closing_span,
     _fill_contact,
     _forward_motion,
+    _longer_window,
     _measure_contact,
     _measured_kc,
     _refine,
@@ -322,7 +323,8 @@ class OnlineEstimator:
         if not self._window_final(est, arrays):
             # The longer window of an MCP/PIP-range contact: look again once it is there.
             c.attempts -= 1
-            c.next_try_nmm = c.contact_env_nmm + self.ctx.settings.kc_window_soft_nmm
+            cfg = self.ctx.settings
+            c.next_try_nmm = c.contact_env_nmm + max(cfg.kc_window_soft_nmm, cfg.kc_window_long_nmm)
             return
         self._classified(c, i, est)
 
@@ -351,17 +353,21 @@ class OnlineEstimator:
         return est
 
     def _window_final(self, est: FingerEstimate, arrays: tuple[np.ndarray, ...]) -> bool:
-        """Whether more samples could change the K_c window: an MCP/PIP-range K_c is
-        measured over the longer window once the closing has it."""
+        """Whether more samples could change the K_c window: the offline measurement takes
+        a longer window (MCP/PIP range, or DIP range in heavy noise) once the closing has
+        it, so the class is final once that window is complete."""
         cfg = self.ctx.settings
-        soft = est.kc_measured_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
-        if not soft or cfg.kc_window_soft_nmm <= cfg.kc_window_nmm:
-            return True
         fm = self._forward(arrays)
         if fm is None:
             return True
-        k = int(np.searchsorted(fm.tt, est.t_contact_s))
-        return _measure_contact(self.ctx, fm, k, cfg.kc_window_soft_nmm).outcome != "too_short"
+        k = min(int(np.searchsorted(fm.tt, est.t_contact_s)), fm.thf.size - 1)
+        short = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
+        longer = _longer_window(
+            cfg, short.kc_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
+        )
+        if longer is None:
+            return True
+        return _measure_contact(self.ctx, fm, k, longer.nmm).outcome != "too_short"
 
     def _final(self, i: int) -> None:
         """The closing ends (release or end of stream): its estimate on everything it had."""
