@@ -3,12 +3,14 @@
 Pure functions on numpy arrays with keyword-only options (no I/O, no state), so that ingest,
 calibrate, the estimator and a notebook all use the same arithmetic:
 
-* :func:`lowpass` — zero-phase Butterworth low-pass (scipy ``butter(..., output="sos")`` +
-  ``sosfiltfilt``). Samples need not be exactly uniform: when the intervals vary by more than
-  1 % of their median, the signal is linearly resampled onto a uniform grid at the median
-  interval, filtered there, and interpolated back to the original instants. (Filtering the
-  raw samples as if they were uniform would stretch the filter's response across jitter and
-  gaps; resampling costs two ``np.interp`` passes.) Logs shorter than the filter's default
+* :func:`lowpass` — zero-phase Butterworth low-pass: scipy's ``butter(..., output="sos")`` +
+  ``sosfiltfilt``, computed in numpy by :mod:`softcontact.signal.zerophase` (importing
+  ``scipy.signal`` would cost more than filtering a long log). Samples need not be exactly
+  uniform: when the intervals vary by more than 1 % of their median, the signal is linearly
+  resampled onto a uniform grid at the median interval, filtered there, and interpolated
+  back to the original instants. (Filtering the raw samples as if they were uniform would
+  stretch the filter's response across jitter and gaps; resampling costs two ``np.interp``
+  passes.) Logs shorter than the filter's default
   pad length are filtered with a shorter pad; a cutoff at or above the Nyquist frequency
   leaves the signal as it is (there is nothing above it to remove).
 * :func:`velocity` — dθ/dt by second-order finite differences on the actual instants.
@@ -36,9 +38,9 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from softcontact.errors import InputError
+from softcontact.signal.zerophase import butter_lowpass_sos, sosfiltfilt
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -114,7 +116,7 @@ def lowpass(
         del dt_all
     if cutoff_hz >= 0.5 * fs_hz:
         return x.copy()
-    sos = butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    sos = butter_lowpass_sos(order, cutoff_hz, fs_hz)
     if uniform:
         return _filtfilt(sos, x)
     dt = 1.0 / fs_hz
@@ -284,8 +286,8 @@ def rest_motor_position(
 
 
 def _lowpass_pair(a: np.ndarray, b: np.ndarray, filt: dict) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`lowpass` of two signals; side by side in two threads on long logs (scipy's
-    sosfilt releases the GIL)."""
+    """:func:`lowpass` of two signals; side by side in two threads on long logs (the
+    filter's matrix products release the GIL)."""
     if len(a) < _THREADED_MIN:
         return lowpass(a, **filt), lowpass(b, **filt)
     with ThreadPoolExecutor(1) as pool:
