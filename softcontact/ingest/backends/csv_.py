@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pacsv
@@ -399,6 +398,8 @@ def _to_float(
 ) -> pa.Table:
     """Numeric columns read as text (pyarrow could not convert a cell): convert them the
     lenient way (blanks around numbers), or name the first cell that is not a number."""
+    import pandas as pd  # only here: a clean file never needs it, and it is slow to import
+
     for col in numeric:
         s = table.column(col).to_pandas()
         stripped = s.str.strip()
@@ -432,6 +433,8 @@ def _iso_seconds(
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             continue
     else:
+        import pandas as pd
+
         s = col.to_pandas().str.strip()
         parsed = pd.to_datetime(s, utc=True, format="ISO8601", errors="coerce")
         bad = (parsed.isna() & s.notna() & (s != "")).to_numpy(bool)
