@@ -38,6 +38,8 @@ __all__ = ["BLOCK", "butter_lowpass_sos", "sosfiltfilt"]
 BLOCK = 48
 #: Below this a block transition is zero (see :func:`_operators`).
 _TINY = 1e-250
+#: m·n·k of a matrix product below which OpenBLAS computes it in the calling thread.
+_ONE_THREAD = 1 << 18
 
 
 def butter_lowpass_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
@@ -168,14 +170,26 @@ def _section(ops: tuple, x: np.ndarray, z0: np.ndarray) -> np.ndarray:
     S = np.empty((nb, 2))
     S[0] = z0
     if nb > 1:
-        np.matmul(X[:-1], G, out=S[1:])
+        _matmul(X[:-1], G, S[1:])
     for j, step in enumerate(steps):  # S_b = Λ^B·S_{b-1} + S_b, by doubling
         d = 2**j
         if d >= nb:
             break
         S[d:] += S[:-d] @ step
     XS[:, block:] = S
-    return (XS @ W).reshape(-1)[:n]
+    Y = np.empty((nb, block))
+    _matmul(XS, W, Y)
+    return Y.reshape(-1)[:n]
+
+
+def _matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a @ b`` in slices of rows small enough for OpenBLAS to keep to one thread
+    (m·n·k below its threshold of 2^18): its threads buy nothing on products this skinny
+    and, on a busy machine or beside the filter's second signal in another thread, made
+    the filter four times slower."""
+    rows = max(1, _ONE_THREAD // (a.shape[1] * b.shape[1]))
+    for i in range(0, len(a), rows):
+        np.matmul(a[i : i + rows], b, out=out[i : i + rows])
 
 
 def _fill(X: np.ndarray, x: np.ndarray) -> None:
