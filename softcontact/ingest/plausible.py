@@ -44,9 +44,13 @@ JUMP_OVER_TYPICAL = 20.0
 def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt: str) -> list:
     act = cfg.actuator
     mag = np.abs(cur)
-    p99 = float(np.percentile(mag, 99))
+    peak = float(mag.max())
     limit = act.current_limit_a
     unit_key = "ingest.csv.current_unit" if fmt == "csv" else "ingest.mcap.effort_meaning"
+    # The percentile and the noise SD (each a partition of the whole log) only where the
+    # peak says they can matter: no percentile exceeds the peak, and the noise only raises
+    # the threshold of "over".
+    p99 = float(np.percentile(mag, 99)) if peak > LARGE_CURRENT_FACTOR * limit else 0.0
     if p99 > LARGE_CURRENT_FACTOR * limit:
         return [
             f"current {p99:.4g} A (99th percentile) is over {LARGE_CURRENT_FACTOR:g}× "
@@ -54,30 +58,35 @@ def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt
             f"(mA read as A? see {unit_key})"
         ]
     out = []
-    # The current noise rides on a current held at the limit: only beyond it is "over".
-    noise = noise_sd(cur)
-    over = mag > LIMIT_MARGIN * limit + NOISE_SDS * (noise if noise == noise else 0.0)
-    if over.any():
-        out.append(
-            f"current beyond actuator.current_limit_a ({limit:g} A) in {int(over.sum())} "
-            f"samples (up to {float(mag.max()):.4g} A)"
-        )
+    if peak > LIMIT_MARGIN * limit:
+        # The current noise rides on a current held at the limit: only beyond it is "over".
+        noise = noise_sd(cur)
+        over = mag > LIMIT_MARGIN * limit + NOISE_SDS * (noise if noise == noise else 0.0)
+        if over.any():
+            out.append(
+                f"current beyond actuator.current_limit_a ({limit:g} A) in {int(over.sum())} "
+                f"samples (up to {peak:.4g} A)"
+            )
     moved = float(np.ptp(pos)) > 2.0 * np.pi
     i_f = act.friction_current_a
-    if moved and i_f > 0 and float(mag.max()) < 0.5 * i_f:
+    if moved and i_f > 0 and peak < 0.5 * i_f:
         out.append(
-            f"current never exceeds {float(mag.max()):.3g} A although the motor turned, below "
+            f"current never exceeds {peak:.3g} A although the motor turned, below "
             f"half the friction current ({i_f:g} A): too small to be a current in A (a torque "
             f"in N·m read as a current? see ingest.mcap.effort_meaning, {unit_key})"
         )
     return out
 
 
-def _rate_warning(t: np.ndarray, cfg: PipelineConfig, fmt: str) -> list:
-    dt = np.diff(t)
-    if not len(dt):
+def _rate_warning(t: np.ndarray, cfg: PipelineConfig, fmt: str, step_s: float | None) -> list:
+    if step_s is None:
+        dt = np.diff(t)
+        if not len(dt):
+            return []
+        step_s = float(np.median(dt))
+    elif len(t) < 2:
         return []
-    rate = 1.0 / float(np.median(dt))
+    rate = 1.0 / step_s
     cutoff = cfg.ingest.filter_cutoff_hz
     if rate >= 2.0 * cutoff:
         return []
@@ -90,11 +99,12 @@ def _rate_warning(t: np.ndarray, cfg: PipelineConfig, fmt: str) -> list:
 
 def _jump_warning(t: np.ndarray, pos: np.ndarray, fmt: str) -> list:
     step = np.abs(np.diff(pos))
-    moving = step[step > 0]
-    if not len(moving):
+    big = step > JUMP_RAD
+    if not big.any():  # no jump without a step over JUMP_RAD: the median is not needed
         return []
+    moving = step[step > 0]
     typical = float(np.median(moving))
-    jumps = (step > JUMP_RAD) & (step > JUMP_OVER_TYPICAL * typical)
+    jumps = big & (step > JUMP_OVER_TYPICAL * typical)
     if not jumps.any():
         return []
     k = int(np.argmax(jumps))
@@ -109,16 +119,23 @@ def _jump_warning(t: np.ndarray, pos: np.ndarray, fmt: str) -> list:
 
 
 def plausibility_warnings(
-    t: np.ndarray, cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt: str
+    t: np.ndarray,
+    cur: np.ndarray,
+    pos: np.ndarray,
+    cfg: PipelineConfig,
+    fmt: str,
+    *,
+    step_s: float | None = None,
 ) -> tuple[str, ...]:
     """The warnings of one finger's validated samples (s, A, motor rad), as phrases each
     starting with ``warning:``; empty when nothing looks odd. ``fmt`` is the log's format
-    (``csv``, ``mcap-ros2``, ...), to name the pipeline key that fixes the usual cause."""
+    (``csv``, ``mcap-ros2``, ...), to name the pipeline key that fixes the usual cause.
+    ``step_s``: the median sample interval when the caller has it (else computed)."""
     if not len(t):
         return ()
     found = [
         *_current_warnings(cur, pos, cfg, fmt),
-        *_rate_warning(t, cfg, fmt),
+        *_rate_warning(t, cfg, fmt, step_s),
         *_jump_warning(t, pos, fmt),
     ]
     return tuple(f"warning: {w}" for w in found)
