@@ -117,9 +117,19 @@ def _split_fingers(read: ReadResult) -> tuple[list[str], Iterator[tuple]]:
     if len(names) <= 1:
         return names, iter([(n, *cols, read.source_index) for n in names])
     codes = enc.indices.to_numpy(zero_copy_only=False)
+    src_all = read.index()
+    if bool(np.all(codes[1:] >= codes[:-1])):
+        # Already one block per finger (the MCAP readers assemble it so): slices, no sort.
+        bounds = np.searchsorted(codes, np.arange(len(names) + 1))
+
+        def each() -> Iterator[tuple]:
+            for k, name in enumerate(names):
+                sl = slice(int(bounds[k]), int(bounds[k + 1]))
+                yield (name, *(c[sl] for c in cols), src_all[sl])
+
+        return names, each()
     order = np.argsort(codes, kind="stable")
     bounds = np.searchsorted(codes[order], np.arange(len(names) + 1))
-    src_all = read.index()
 
     def each() -> Iterator[tuple]:
         for k, name in enumerate(names):
@@ -170,17 +180,19 @@ def _read_finger(
         return FingerRead(name, "failed", prefix + detail, None)
     problems = file_problems + list(clean.problems)
     t = clean.t_s
-    warned = plausibility_warnings(t, clean.current_a, clean.motor_position_rad, cfg, read.format)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else None  # once, for both uses
+    warned = plausibility_warnings(
+        t, clean.current_a, clean.motor_position_rad, cfg, read.format, step_s=step
+    )
     notes = problems + list(warned)
     samples = _samples_table(log_id, name, t, clean.current_a, clean.motor_position_rad, derived)
-    dt = np.diff(t)
     return FingerRead(
         name,
         "partial" if problems else "ok",
         prefix + "; ".join(notes) if notes else "",
         samples,
         n_samples=len(t),
-        rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
+        rate_hz=float(1.0 / step) if step is not None else None,
         t_start_s=float(t[0]),
         t_end_s=float(t[-1]),
         warnings=warned,
