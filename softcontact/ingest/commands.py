@@ -439,49 +439,69 @@ def _ingest_one(
     part = Path(partition_name(log_id)) / "part-0.parquet"
     try:
         if old is None:
-            # Nothing to reuse: hash the bytes while they are being read (hashlib and the
-            # CSV/zstd readers release the GIL).
-            with ThreadPoolExecutor(1) as pool:
-                fut = pool.submit(sha256_file, path)
-                lr = read_log(path, cfg, log_id=log_id)
-                sha = fut.result()
-        else:
-            sha = sha256_file(path)
-            lr = None
+            lr = read_log(path, cfg, log_id=log_id)
+            return _write_hashed(lr, samples_dir / part, path, source, digest), False
+        sha = sha256_file(path)
     except OSError as exc:
-        msg = f"{path}: cannot read ({exc.strerror})"
-        return [_bare_row(log_id, source, "", digest, msg)], False
-    if lr is None:
-        assert old is not None
-        failed_before = _log_status(old) == "failed"
-        if all(r["sha256"] == sha and r["pipeline_digest"] == digest for r in old) and (
-            failed_before or (out / "samples" / part).is_file()
-        ):
-            if not failed_before:
-                _link_or_copy(out / "samples" / part, samples_dir / part)
-            return [{**r, "source_path": source} for r in old], True
-        lr = read_log(path, cfg, log_id=log_id)
-    tables = [f.samples for f in lr.fingers if f.samples is not None]
-    if tables:
-        dest = samples_dir / part
-        whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
+        return [_bare_row(log_id, source, "", digest, _unreadable(path, exc))], False
+    failed_before = _log_status(old) == "failed"
+    if all(r["sha256"] == sha and r["pipeline_digest"] == digest for r in old) and (
+        failed_before or (out / "samples" / part).is_file()
+    ):
+        if not failed_before:
+            _link_or_copy(out / "samples" / part, samples_dir / part)
+        return [{**r, "source_path": source} for r in old], True
+    lr = read_log(path, cfg, log_id=log_id)
+    failed = _write_samples(lr, samples_dir / part, path, source, digest)
+    return [{**failed, "sha256": sha}] if failed else _rows_for(lr, source, sha, digest), False
+
+
+def _write_hashed(
+    lr: LogRead, dest: Path, path: Path, source: str, digest: str
+) -> list[dict[str, Any]]:
+    """Write the samples and hash the file's bytes meanwhile (hashlib and pyarrow's parquet
+    writer release the GIL; the writer keeps to one core, where the CSV reader would compete
+    for both); the log's LOGS rows. Raises OSError when the file cannot be hashed (then
+    nothing of it is kept)."""
+    with ThreadPoolExecutor(1) as pool:
+        hashing = pool.submit(sha256_file, path)
+        failed = _write_samples(lr, dest, path, source, digest)
         try:
-            dest.parent.mkdir(parents=True)
-            # Dictionary encoding only pays for the ids and the direction; column
-            # statistics only for time (nothing filters on the others). Both halve write time.
-            pq.write_table(
-                whole,
-                dest,
-                use_dictionary=["log_id", "finger", "direction"],
-                write_statistics=["t_s"],
-            )
-        except OSError as exc:  # e.g. a log_id too long for a folder name
-            shutil.rmtree(dest.parent, ignore_errors=True)  # nothing half-written is kept
-            msg = f"{path}: cannot write its samples ({exc.strerror or exc}); log not ingested"
-            return [_bare_row(log_id, source, sha, digest, msg)], False
-        del whole
-    del tables
-    return _rows_for(lr, source, sha, digest), False
+            sha = hashing.result()
+        except OSError:
+            shutil.rmtree(dest.parent, ignore_errors=True)
+            raise
+    return [{**failed, "sha256": sha}] if failed else _rows_for(lr, source, sha, digest)
+
+
+def _unreadable(path: Path, exc: OSError) -> str:
+    return f"{path}: cannot read ({exc.strerror})"
+
+
+def _write_samples(
+    lr: LogRead, dest: Path, path: Path, source: str, digest: str
+) -> dict[str, Any] | None:
+    """Write the log's SAMPLES partition to ``dest``; None, or the failed log's row (without
+    its hash) when it cannot be written (nothing half-written is kept)."""
+    tables = [f.samples for f in lr.fingers if f.samples is not None]
+    if not tables:
+        return None
+    whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
+    try:
+        dest.parent.mkdir(parents=True)
+        # Dictionary encoding only pays for the ids and the direction; column
+        # statistics only for time (nothing filters on the others). Both halve write time.
+        pq.write_table(
+            whole,
+            dest,
+            use_dictionary=["log_id", "finger", "direction"],
+            write_statistics=["t_s"],
+        )
+    except OSError as exc:  # e.g. a log_id too long for a folder name
+        shutil.rmtree(dest.parent, ignore_errors=True)
+        msg = f"{path}: cannot write its samples ({exc.strerror or exc}); log not ingested"
+        return _bare_row(lr.log_id, source, "", digest, msg)
+    return None
 
 
 def _bare_row(log_id: str, source: str, sha: str, digest: str, msg: str) -> dict[str, Any]:
