@@ -5,7 +5,22 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["noise_sd"]
+__all__ = ["median", "noise_sd"]
+
+
+def median(a: ArrayLike) -> float:
+    """``float(np.median(a))`` of a 1-d array, the same number at a fraction of the call's
+    overhead (one partition; the mean of the two middle values for an even count; NaN if any
+    value is NaN). The estimator takes a dozen medians of short arrays per closing."""
+    a = np.asarray(a, dtype=float).ravel()
+    n = a.size
+    if n == 0:
+        return float(np.median(a))  # numpy's warning and NaN
+    h = n // 2
+    part = np.partition(a, [h - 1, h, n - 1] if n % 2 == 0 else [h, n - 1])
+    if np.isnan(part[-1]):
+        return float("nan")
+    return float(part[h]) if n % 2 else float((part[h - 1] + part[h]) / 2.0)
 
 
 def noise_sd(y: ArrayLike) -> float:
@@ -16,4 +31,4 @@ def noise_sd(y: ArrayLike) -> float:
     if y.size < 5:
         return float("nan")
     d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+    return float(1.4826 * median(np.abs(d2 - median(d2))) / np.sqrt(6.0))
