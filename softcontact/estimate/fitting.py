@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softcontact.signal.dynamics import first_order_lag_adjoint
-from softcontact.signal.noise import noise_sd
+from softcontact.signal.noise import median, noise_sd
 
 __all__ = [
     "HingeFit",
@@ -24,6 +24,7 @@ __all__ = [
     "LineFit",
     "autocorrelation_inflation",
     "hinge_scan",
+    "hinge_scans",
     "kink_fit",
     "line_fit",
     "noise_sd",
@@ -56,14 +57,22 @@ class LineFit:
     n: int
 
 
-def _cumsums(x: FloatArray, y: FloatArray) -> tuple[FloatArray, ...]:
-    def c(v: FloatArray) -> FloatArray:
-        out = np.empty(v.size + 1)
-        out[0] = 0.0
-        np.cumsum(v, out=out[1:])
-        return out
-
-    return c(np.ones_like(x)), c(x), c(x * x), c(y), c(x * y), c(y * y)
+def _cumsums(x: FloatArray, y: FloatArray) -> FloatArray:
+    """(B, 6, n + 1) running sums of 1, x, x², y, x·y, y² from 0 of B series (x, y: (B, n)):
+    one stacked accumulate, each row summed in order as a cumsum of it alone; the count exact
+    as an arange."""
+    b, n = x.shape
+    out = np.empty((b, 6, n + 1))
+    out[:, :, 0] = 0.0
+    out[:, 0, 1:] = np.arange(1, n + 1)
+    terms = out[:, 1:, 1:]
+    terms[:, 0] = x
+    np.multiply(x, x, out=terms[:, 1])
+    terms[:, 2] = y
+    np.multiply(x, y, out=terms[:, 3])
+    np.multiply(y, y, out=terms[:, 4])
+    np.cumsum(terms, axis=2, out=terms)
+    return out
 
 
 def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntArray) -> HingeFit:
@@ -73,36 +82,41 @@ def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntA
     are 1-D of equal length; ``k``, ``lo``, ``hi`` integer arrays of one shape. Candidates
     with fewer than 3 samples on either side get ``rss = inf``.
     """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
+    return hinge_scans([(x, y)], k, lo, hi)[0]
+
+
+def hinge_scans(
+    series: list[tuple[FloatArray, FloatArray]], k: IntArray, lo: IntArray, hi: IntArray
+) -> list[HingeFit]:
+    """:func:`hinge_scan` of several (x, y) series of one length at the same candidates,
+    computed together: the same numbers, with one array operation for all series where
+    :func:`hinge_scan` would take one each (a few hundred candidates cost more in calls
+    than in arithmetic)."""
+    xs = [np.asarray(x, dtype=float) for x, _ in series]
+    ys = [np.asarray(y, dtype=float) for _, y in series]
     # Centre for numerical stability of the cumulative sums.
-    x0 = float(np.mean(x)) if x.size else 0.0
-    y0 = float(np.mean(y)) if y.size else 0.0
-    xc = x - x0
-    yc = y - y0
-    C0, C1, C2, Cy, Cxy, Cyy = _cumsums(xc, yc)
+    x0 = np.array([float(np.mean(x)) if x.size else 0.0 for x in xs])
+    y0 = [float(np.mean(y)) if y.size else 0.0 for y in ys]
+    xc = np.stack(xs) - x0[:, None]
+    yc = np.stack(ys) - np.array(y0)[:, None]
+    C = _cumsums(xc, yc)
     k = np.asarray(k, dtype=np.int64)
     lo = np.asarray(lo, dtype=np.int64)
     hi = np.asarray(hi, dtype=np.int64)
 
-    def seg(c: FloatArray, a: IntArray, b: IntArray) -> FloatArray:
-        return c[b] - c[a]
-
-    # pre: lo..k  -> [lo, k+1);  post: k+1..hi-1 -> [k+1, hi)
-    P = [seg(c, lo, k + 1) for c in (C0, C1, C2, Cy, Cxy, Cyy)]
-    Q = [seg(c, k + 1, hi) for c in (C0, C1, C2, Cy, Cxy, Cyy)]
-    xk = xc[k]
+    # pre: lo..k -> [lo, k+1); post: k+1..hi-1 -> [k+1, hi). Both parts at once:
+    # (B, 2, 6, K) for B series.
+    at_k = C[:, :, k + 1]
+    S = np.stack([at_k - C[:, :, lo], C[:, :, hi] - at_k], axis=1)
+    xk = xc[:, k][:, None]
 
     # Sums of d = x − x_k, d², d·y over each part.
-    def moments(S: list[FloatArray]) -> tuple[FloatArray, ...]:
-        n0, s1, s2, sy, sxy, syy = S
-        d1 = s1 - xk * n0
-        d2 = s2 - 2.0 * xk * s1 + xk * xk * n0
-        dy = sxy - xk * sy
-        return n0, d1, d2, sy, dy, syy
-
-    pn, pd1, pd2, py, pdy, pyy = moments(P)
-    qn, qd1, qd2, qy, qdy, qyy = moments(Q)
+    n0, s1, s2, sy, sxy, syy = (S[:, :, j] for j in range(6))
+    d1 = s1 - xk * n0
+    d2 = s2 - 2.0 * xk * s1 + xk * xk * n0
+    dy = sxy - xk * sy
+    pn, qn, pd1, qd1, pd2, qd2 = n0[:, 0], n0[:, 1], d1[:, 0], d1[:, 1], d2[:, 0], d2[:, 1]
+    py, qy, pdy, qdy, pyy, qyy = sy[:, 0], sy[:, 1], dy[:, 0], dy[:, 1], syy[:, 0], syy[:, 1]
     n = pn + qn
     # Symmetric 3×3 normal equations [[a, b, c], [b, d, e], [c, e, e]] (note A22 = A12 = Σd²
     # over the post part), solved in closed form by cofactors: batched np.linalg is slow for
@@ -132,15 +146,20 @@ def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntA
     with np.errstate(invalid="ignore"):
         var_post = np.where(good, s2 * (c22 + 2.0 * c23 + c33) * inv_det, np.inf)
         var_pre = np.where(good, s2 * c22 * inv_det, np.inf)
-    return HingeFit(
-        value=beta1 + y0,
-        slope_pre=beta2,
-        slope_post=beta2 + beta3,
-        rss=rss,
-        n=n.astype(np.int64),
-        var_slope_pre=var_pre,
-        var_slope_post=var_post,
-    )
+    slope_post = beta2 + beta3
+    counts = n.astype(np.int64)
+    return [
+        HingeFit(
+            value=beta1[b] + y0[b],
+            slope_pre=beta2[b],
+            slope_post=slope_post[b],
+            rss=rss[b],
+            n=counts[b],
+            var_slope_pre=var_pre[b],
+            var_slope_post=var_post[b],
+        )
+        for b in range(len(series))
+    ]
 
 
 def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = True) -> LineFit:
@@ -169,7 +188,7 @@ def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = Tr
         if it == 0 and robust:
             # Huber weights with the residuals' MAD as scale (residuals of a LS fit have
             # zero mean, so the MAD about zero is enough).
-            scale = 1.4826 * float(np.median(np.abs(r))) or float(np.std(r)) or 1e-12
+            scale = 1.4826 * median(np.abs(r)) or float(np.std(r)) or 1e-12
             ar = np.abs(r)
             w = np.minimum(1.0, 1.345 * scale / np.maximum(ar, 1e-300))
     sigma = float(np.sqrt(float(w @ (r * r)) / max(float(w.sum()) - 2.0, 1.0)))
@@ -269,7 +288,7 @@ def kink_fit(
         r = y - A @ coef
         if not robust:
             break
-        scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) or float(np.std(r)) or 1e-12
+        scale = 1.4826 * median(np.abs(r - median(r))) or float(np.std(r)) or 1e-12
         u = np.abs(r) / (1.345 * scale)
         w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
     sigma2 = float((w * r**2).sum() / max(w.sum() - p, 1.0))
