@@ -38,6 +38,7 @@ Pure numpy.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -379,18 +380,30 @@ def _log_prior(
     the modes asked for, renormalised (a single mode has weight 1). A sticking point needing
     a friction ratio above the limit, or a pulling normal force (ratio +inf), is dropped.
     """
-    phal = np.array(model.phalanx)
-    L = model.link_length_mm
-    logw = np.zeros(ratio.shape[1:])
-    for p in PHALANGES:
-        on = phal == p
-        if np.any(on):
-            logw[on] = np.log(L[on] / L[on].sum())[:, None] - np.log(fr.size)
+    logw = _position_log_prior(
+        tuple(model.phalanx), np.asarray(model.link_length_mm, float).tobytes(), fr.size
+    )
     prior = np.array([sticking_prior if m == "sticking" else 1.0 - sticking_prior for m in modes])
     with np.errstate(divide="ignore"):
         log_mode = np.log(prior / prior.sum()) if len(modes) > 1 else np.zeros(1)
     possible = np.isfinite(ratio) & (ratio <= max_friction_coefficient)
     return np.where(possible, logw[None] + log_mode[:, None, None], -np.inf)
+
+
+@functools.lru_cache(maxsize=64)
+def _position_log_prior(phalanx: tuple[str, ...], lengths: bytes, nf: int) -> FloatArray:
+    """(n_links, nf) log prior, uniform along each phalanx's length (its links weighted by
+    their lengths, ``lengths`` their float64 bytes) and over phalanges; the same for every
+    contact of a finger, so computed once (read-only)."""
+    phal = np.array(phalanx)
+    L = np.frombuffer(lengths, dtype=np.float64)
+    logw = np.zeros((len(phalanx), nf))
+    for p in PHALANGES:
+        on = phal == p
+        if np.any(on):
+            logw[on] = np.log(L[on] / L[on].sum())[:, None] - np.log(nf)
+    logw.setflags(write=False)
+    return logw
 
 
 def _phalanx_posterior(
@@ -409,13 +422,24 @@ def _mode_ranges(
     kc_grid: FloatArray, possible: NDArray[np.bool_], phal: NDArray[np.str_], present: list[str]
 ) -> list[tuple[str, float, float]]:
     """(phalanx, lo, hi) model K_c range of every mode on every phalanx, possible points."""
-    out = []
-    for m in range(kc_grid.shape[0]):
-        for p in present:
-            vals = kc_grid[m, phal == p][possible[m, phal == p]]
-            if vals.size:
-                out.append((p, float(vals.min()), float(vals.max())))
-    return out
+    # Every mode at once per phalanx; the impossible points masked out of min and max.
+    per = []
+    for p in present:
+        on = phal == p
+        vals, ok = kc_grid[:, on], possible[:, on]
+        per.append(
+            (
+                np.where(ok, vals, np.inf).min(axis=(1, 2)),
+                np.where(ok, vals, -np.inf).max(axis=(1, 2)),
+                ok.any(axis=(1, 2)),
+            )
+        )
+    return [
+        (p, float(lo[m]), float(hi[m]))
+        for m in range(kc_grid.shape[0])
+        for p, (lo, hi, has) in zip(present, per, strict=True)
+        if has[m]
+    ]
 
 
 def _overlap(
@@ -425,11 +449,14 @@ def _overlap(
     another phalanx's range within one total standard error ``k_sd`` of it (the fit's and
     the model's relative uncertainty together: a K_c measured precisely still rests on a
     model good to a few percent). ``kc_sd`` (the fit's alone) is kept for callers."""
-    for a, (p, lo_p, hi_p) in enumerate(ranges):
-        for q, lo_q, hi_q in ranges[a + 1 :]:
-            lo, hi = max(lo_p, lo_q), min(hi_p, hi_q)
-            if q != p and lo < hi and kc + k_sd >= lo and kc - k_sd <= hi:
-                return True
+    names = np.array([r[0] for r in ranges])
+    lo_r = np.array([r[1] for r in ranges])
+    hi_r = np.array([r[2] for r in ranges])
+    # Every pair a < b at once: their common range, where it is not empty.
+    lo, hi = np.maximum.outer(lo_r, lo_r), np.minimum.outer(hi_r, hi_r)
+    pairs = np.triu(names[:, None] != names[None, :], 1) & (lo < hi)
+    if np.any(pairs & (kc + k_sd >= lo) & (kc - k_sd <= hi)):
+        return True
     return any(q != best_p and max(lo - kc, kc - hi, 0.0) <= k_sd for q, lo, hi in ranges)
 
 
