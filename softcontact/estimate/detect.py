@@ -56,6 +56,7 @@ from softcontact.estimate.fitting import (
     LineFit,
     autocorrelation_inflation,
     hinge_scan,
+    hinge_scans,
     kink_fit,
     line_fit,
     noise_sd,
@@ -73,6 +74,7 @@ from softcontact.model import (
 )
 from softcontact.signal.actuation import torque_gain_nmm_per_a
 from softcontact.signal.dynamics import first_order_lag
+from softcontact.signal.noise import median
 
 __all__ = ["EstimatorContext", "FingerEstimate", "estimate_finger"]
 
@@ -360,7 +362,7 @@ def _closing_span(
     # one rounds the corner into the hold, where T_a may still wander at a fixed θ_a).
     # The filter keeps the mean, so motor angle minus filtered θ_a is the zero (subsampled:
     # the median of every 4th sample is as good and four times cheaper).
-    phi0 = float(np.median((phi - th_f / ctx.theta_per_motor_rad)[::4]))
+    phi0 = median((phi - th_f / ctx.theta_per_motor_rad)[::4])
     th_raw_all = (phi - phi0) * ctx.theta_per_motor_rad
     i_end = int(np.argmax(th_raw_all >= th_raw_all.max() - 1e-3))
     above = np.flatnonzero(th_f[: i_end + 1] > 0.25 * cfg.min_motion_rad)
@@ -410,7 +412,7 @@ def _forward_motion(
     thf = th_f[idx]
     # Time in motion: pauses collapse to one sample interval, so θ_a(t) stays one line.
     dt = np.diff(tt)
-    step = float(np.median(dt)) if dt.size else 0.0
+    step = median(dt) if dt.size else 0.0
     t_move = np.concatenate([[0.0], np.cumsum(np.minimum(dt, 1.5 * step))])
     r0 = int(np.searchsorted(np.maximum.accumulate(thf), ctx.theta_break_rad + 0.03))
     return ForwardMotion(
@@ -424,7 +426,8 @@ def _forward_motion(
         env=np.maximum.accumulate(tf),
         r0=r0,
         noise_nmm=noise,
-        step_s=float(np.median(np.diff(t))),
+        # Only the lag's noise correlation needs it (a median of every step of the log).
+        step_s=median(np.diff(t)) if ctx.lag_s > 0 else float("nan"),
     )
 
 
@@ -479,7 +482,7 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
             continue
         dep = fm.thraw[kk] + (fm.tf[lo_p:hi_p] - v) / sp - fm.thf[lo_p:hi_p]
         if (
-            np.median(dep) > cfg.detect_threshold_rad
+            median(dep) > cfg.detect_threshold_rad
             and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
         ):
             yield kk
@@ -711,8 +714,7 @@ def _hinge_score(
     ``kk``: the T_a(θ_a) hinge's and the θ_a(time in motion) hinge's log RSS, summed."""
     lo_a = np.zeros(kk.shape, dtype=np.int64)
     hi_a = np.full(kk.shape, n, dtype=np.int64)
-    plane = hinge_scan(th, ta, kk, lo_a, hi_a)
-    timed = hinge_scan(t_move, th, kk, lo_a, hi_a)
+    plane, timed = hinge_scans([(th, ta), (t_move, th)], kk, lo_a, hi_a)
     # A contact slows the motion; a hinge where θ_a speeds up (a restart) tells nothing.
     t_rss = timed.rss
     finite = np.isfinite(t_rss)
