@@ -11,14 +11,21 @@ then measures in one run, side by side:
   mcap-ros2-support's generic decoder (``iter_decoded_messages`` with its DecoderFactory; run
   on the first ``GENERIC_N`` messages and reported as a rate, it is the slowest by far);
 * peak memory (``ru_maxrss`` of a fresh subprocess running ``run_ingest``) on the 1 M-sample
-  logs and on a 10 M-sample MCAP and CSV log.
+  logs and on a 10 M-sample MCAP and CSV log;
+* whole processes, as a user runs them: ``softcontact ingest`` (CLI start-up, imports,
+  hashing, reading, filtering, parquet, publish; ``--workers 1``) on a ``--fleet``-message
+  ROS 2 MCAP with six joints per message (default 200 k messages, 1.2 M samples) against a
+  fresh Python process iterating the same file with mcap's ``make_reader(f).iter_messages()``
+  and touching each payload; wall time, best of ``PROCESS_REPEATS``, the two alternated so
+  that a busy machine slows both alike. Also the start-up alone (``softcontact --help``).
 
 Rates are samples per second (one finger: one sample per message or row), best of
 ``REPEATS`` runs. Prints the table and whether each target is met:
-MCAP ingest ≥ 0.7× bare iteration and ≥ 4× the generic decoder, CSV ingest ≥ 0.5× pyarrow,
-peak memory for 10 M samples < 2 GB.
+the ingest process ≥ 1.0× the bare-iteration process on the six-joint MCAP, CSV ingest
+≥ 0.5× pyarrow (both in this process), MCAP ingest ≥ 0.7× bare iteration and ≥ 4× the
+generic decoder, peak memory for 10 M samples < 2 GB.
 
-Run: ``.venv/bin/python bench/bench_ingest.py [--n 1000000] [--big 10000000]``.
+Run: ``.venv/bin/python bench/bench_ingest.py [--n 1000000] [--big 10000000] [--fleet 200000]``.
 """
 
 from __future__ import annotations
@@ -40,7 +47,20 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 REPEATS = 3
+PROCESS_REPEATS = 5
 GENERIC_N = 100_000
+#: Joint names of the six-actuator log of the process comparison.
+SIX_JOINTS = tuple(f"rh_joint{i}" for i in range(6))
+#: A fresh process iterating an MCAP file with mcap alone, touching each payload.
+_BARE_ITERATION = """
+import sys
+from mcap.reader import make_reader
+total = 0
+with open(sys.argv[1], "rb") as f:
+    for _s, _c, m in make_reader(f).iter_messages():
+        total += len(m.data)
+assert total > 0
+"""
 
 # The schema text rosbag2 stores for JointState (shared with the simulator's writer).
 from softcontact.sim.writers import JOINT_STATE_MSGDEF as JOINT_STATE_DEF  # noqa: E402
@@ -71,8 +91,11 @@ def build_csv(path: Path, n: int) -> None:
         )
 
 
-def build_mcap(path: Path, n: int, chunk_bytes: int = 1 << 20) -> None:
-    """An MCAP-ROS 2 log of n JointState messages, records laid out with numpy.
+def build_mcap(
+    path: Path, n: int, chunk_bytes: int = 1 << 20, joints: tuple[str, ...] = ("index",)
+) -> None:
+    """An MCAP-ROS 2 log of n JointState messages of ``joints`` (one sample each per
+    message), records laid out with numpy.
 
     The template payload comes from mcap-ros2-support's own encoder; per message the stamp,
     position and effort bytes are patched in (located by encoding sentinel values). Chunks
@@ -99,10 +122,10 @@ def build_mcap(path: Path, n: int, chunk_bytes: int = 1 << 20) -> None:
     template = enc(
         {
             "header": {"stamp": {"sec": 0x7A7B7C7D, "nanosec": 0x1A1B1C1D}, "frame_id": ""},
-            "name": ["index"],
-            "position": [s_pos],
+            "name": list(joints),
+            "position": [s_pos] * len(joints),
             "velocity": [],
-            "effort": [s_eff],
+            "effort": [s_eff] * len(joints),
         }
     )
     raw = np.frombuffer(template, np.uint8)
@@ -112,7 +135,12 @@ def build_mcap(path: Path, n: int, chunk_bytes: int = 1 << 20) -> None:
     o_eff = template.find(np.float64(s_eff).tobytes())
     assert min(o_sec, o_ns, o_pos, o_eff) >= 0
     w = len(template)
+    nj = len(joints)
     t, cur, phi = _signals(n)
+    # Joint j: the same closing, scaled a little, so that the fingers differ.
+    scale = 1.0 + 0.05 * np.arange(nj)
+    cur = cur[:, None] * scale
+    phi = phi[:, None] * scale
     sec = np.floor(t).astype(np.int64)
     nsec = np.round((t - sec) * 1e9).astype(np.int64)
     log_ns = (sec * 10**9 + nsec).astype(np.uint64)
@@ -152,8 +180,10 @@ def build_mcap(path: Path, n: int, chunk_bytes: int = 1 << 20) -> None:
             body = rec[:, 31:]
             body[:, o_sec : o_sec + 4] = sec[start:stop].astype("<i4").view(np.uint8).reshape(k, 4)
             body[:, o_ns : o_ns + 4] = nsec[start:stop].astype("<u4").view(np.uint8).reshape(k, 4)
-            body[:, o_pos : o_pos + 8] = phi[start:stop].astype("<f8").view(np.uint8).reshape(k, 8)
-            body[:, o_eff : o_eff + 8] = cur[start:stop].astype("<f8").view(np.uint8).reshape(k, 8)
+            pos_b = np.ascontiguousarray(phi[start:stop], "<f8").view(np.uint8)
+            eff_b = np.ascontiguousarray(cur[start:stop], "<f8").view(np.uint8)
+            body[:, o_pos : o_pos + 8 * nj] = pos_b.reshape(k, 8 * nj)
+            body[:, o_eff : o_eff + 8 * nj] = eff_b.reshape(k, 8 * nj)
             data = rec.tobytes()
             comp = cctx.compress(data)
             chunk = Chunk(
@@ -234,11 +264,39 @@ def _peak_rss_mb(kind: str, path: Path, out: Path) -> float:
     return int(res.stdout.strip().splitlines()[-1]) / 1024.0
 
 
+def _cli() -> list[str]:
+    """The ``softcontact`` command of this interpreter's environment."""
+    exe = Path(sys.executable).with_name("softcontact")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "softcontact.cli"]
+
+
+def _wall(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return time.perf_counter() - t0
+
+
+def process_times(mcap: Path, out: Path, repeats: int = PROCESS_REPEATS) -> dict[str, float]:
+    """Best wall times (s) of the whole ``softcontact ingest`` process and of a bare mcap
+    iteration process on ``mcap``, alternated, and of ``softcontact --help``."""
+    ingest = [*_cli(), "-q", "ingest", str(mcap), "--out", str(out), "--force", "--workers", "1"]
+    bare = [sys.executable, "-c", _BARE_ITERATION, str(mcap)]
+    best = {"ingest process": float("inf"), "bare iteration process": float("inf")}
+    for _ in range(repeats):
+        best["bare iteration process"] = min(best["bare iteration process"], _wall(bare))
+        best["ingest process"] = min(best["ingest process"], _wall(ingest))
+    best["softcontact --help"] = min(_wall([*_cli(), "--help"]) for _ in range(repeats))
+    return best
+
+
 def main(argv: list[str] | None = None) -> dict:
     """Run the benchmark, print the table and the targets; return the figures as a dict."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1_000_000, help="samples of the speed logs")
     ap.add_argument("--big", type=int, default=10_000_000, help="samples of the memory logs")
+    ap.add_argument(
+        "--fleet", type=int, default=200_000, help="messages of the six-joint process log"
+    )
     ap.add_argument("--json", action="store_true", help="also print the figures as JSON")
     args = ap.parse_args([] if argv is None else argv)
 
@@ -331,6 +389,12 @@ def main(argv: list[str] | None = None) -> dict:
             mem[big_keys[1]] = _peak_rss_mb("csv", big_c, d / "m4")
         res["peak_rss_mb"] = mem
 
+        six = d / "six" / "six_joints.mcap"
+        six.parent.mkdir()
+        build_mcap(six, args.fleet, joints=SIX_JOINTS)
+        proc = process_times(six, d / "out-six")
+        res["process_s"] = proc
+
     print(
         f"Ingest benchmark: {n:,} samples (CSV {res['csv_mb']:.0f} MB, "
         f"MCAP zstd {res['mcap_mb']:.0f} MB), best of {REPEATS}; {os.cpu_count()} CPUs"
@@ -354,7 +418,7 @@ def main(argv: list[str] | None = None) -> dict:
             4.0,
         ),
         (
-            "CSV ingest >= 0.5x pyarrow read_csv",
+            "CSV ingest >= 0.5x pyarrow read_csv (in this process)",
             rates["our CSV ingest"] / rates["pyarrow read_csv"],
             0.5,
         ),
@@ -373,15 +437,30 @@ def main(argv: list[str] | None = None) -> dict:
             0.5,
         ),
     ]
+    n_six = args.fleet * len(SIX_JOINTS)
+    print(
+        f"whole processes on a {args.fleet:,}-message ROS 2 MCAP with {len(SIX_JOINTS)} joints "
+        f"({n_six:,} samples), wall time, best of {PROCESS_REPEATS}, alternated:"
+    )
+    for k, v in proc.items():
+        print(f"  {k:<28}{v:>8.3f} s")
+    targets.insert(
+        0,
+        (
+            f"ingest process >= 1.0x bare iteration process ({len(SIX_JOINTS)} joints)",
+            proc["bare iteration process"] / proc["ingest process"],
+            1.0,
+        ),
+    )
     print("targets:")
     met = {}
     for name, ratio, goal in targets:
         met[name] = ratio >= goal
-        print(f"  {name:<48} {ratio:8.2f}x  {'met' if met[name] else 'NOT met'}")
+        print(f"  {name:<58} {ratio:8.2f}x  {'met' if met[name] else 'NOT met'}")
     for k in big_keys:
         name = f"{k} peak < 2 GB"
         met[name] = mem[k] < 2048
-        print(f"  {name:<48} {mem[k]:7.0f} MB  {'met' if met[name] else 'NOT met'}")
+        print(f"  {name:<58} {mem[k]:7.0f} MB  {'met' if met[name] else 'NOT met'}")
     res["targets_met"] = met
     if args.json:
         print(json.dumps(res, indent=2))
