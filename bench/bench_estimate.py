@@ -12,9 +12,10 @@ simulator's truth. Each effect is scored twice, as a user meets it:
 Rows: the nominal corpus; finger lag 20 / 80 / 200 ms; current noise 2 / 5 / 8 mA;
 finger-object friction μ 0 / 0.3 / 0.6; friction current ±50 % from log to log; springs
 and preloads ±10 % off nominal; all effects at once. Then the compute time of estimating
-one ~6 s, 1 kHz log.
+one closing of 3–7 s at 1 kHz (four closings: both drives, DIP, MCP and PIP contacts),
+per 6 s of closing, against the target of 1 ms.
 
-    python bench/bench_estimate.py [--quick]
+    python bench/bench_estimate.py [--quick] [--speed-only]
 """
 
 from __future__ import annotations
@@ -191,21 +192,56 @@ def _verdict(label: str, r: dict[str, float]) -> str:
     return "targets met" if not missed else "MISSED: " + ", ".join(missed)
 
 
-def _speed(cfg: PipelineConfig) -> tuple[float, int]:
+#: The closings of the speed figure: (label, simulate_closing keywords), 1 kHz, one contact
+#: each, both drives, a DIP, an MCP and a PIP contact.
+SPEED_CLOSINGS: list[tuple[str, dict]] = [
+    ("DIP A, current ramp", dict(link=7, fraction=0.4, ta_contact_nmm=18.0, drive="ramp")),
+    ("DIP B, position servo", dict(link=7, fraction=0.8, ta_contact_nmm=16.0, drive="servo")),
+    ("MCP, current ramp", dict(link=2, fraction=0.5, ta_contact_nmm=15.0, drive="ramp")),
+    ("PIP, position servo", dict(link=5, fraction=0.5, ta_contact_nmm=20.0, drive="servo")),
+]
+#: Target: compute per 6 s of a 1 kHz closing.
+SPEED_TARGET_MS_PER_6S = 1.0
+
+
+def _speed(cfg: PipelineConfig) -> list[tuple[str, float, float]]:
+    """(label, duration s, CPU ms of one estimate) per closing of SPEED_CLOSINGS: the
+    process time of ``estimate_finger`` on the ingested arrays (the estimator's compute,
+    without reading or writing), median of 60 runs."""
     from softcontact.estimate import EstimatorContext, estimate_finger
 
-    log = simulate_closing(
-        cfg, link=7, fraction=0.4, ta_contact_nmm=18.0, radius_mm=8.0, drive="ramp", seed=7
-    )
-    a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)
     ctx = EstimatorContext.from_pipeline(cfg)
-    args = (log.t_s, log.current_a, log.position_rad, a["ta_nmm"], a["theta_a_rad"], a["direction"])
-    times = []
-    for _ in range(60):
-        t0 = time.process_time()
-        estimate_finger(*args, ctx=ctx)
-        times.append(time.process_time() - t0)
-    return float(np.median(times)), int(log.t_s.size)
+    out = []
+    for seed, (label, kw) in enumerate(SPEED_CLOSINGS, start=7):
+        log = simulate_closing(cfg, radius_mm=8.0, seed=seed, **kw)
+        a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)
+        args = (log.t_s, log.current_a, log.position_rad, a["ta_nmm"], a["theta_a_rad"])
+        args = (*args, a["direction"])
+        times = []
+        for _ in range(60):
+            t0 = time.process_time()
+            estimate_finger(*args, ctx=ctx)
+            times.append(time.process_time() - t0)
+        duration = float(log.t_s[-1] - log.t_s[0])
+        out.append((label, duration, 1e3 * float(np.median(times))))
+    return out
+
+
+def print_speed(cfg: PipelineConfig) -> bool:
+    """Print the estimator's compute per closing and per 6 s of closing; True when met."""
+    rows = _speed(cfg)
+    print("\n== speed: CPU time of estimate_finger per closing (1 kHz; median of 60 runs)")
+    per6 = []
+    for label, duration, ms in rows:
+        per6.append(ms * 6.0 / duration)
+        print(f"  {label:<24} {duration:5.1f} s  {ms:6.2f} ms  = {per6[-1]:5.2f} ms per 6 s")
+    med = float(np.median(per6))
+    ok = med <= SPEED_TARGET_MS_PER_6S
+    print(
+        f"  median {med:.2f} ms per 6 s of closing, target <= {SPEED_TARGET_MS_PER_6S:g} ms: "
+        f"{'met' if ok else 'MISSED'}"
+    )
+    return ok
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,7 +249,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="small corpora (a smoke run)")
     ap.add_argument("--only", default="", help="only the corpora whose label contains this")
     ap.add_argument("--n", type=int, default=0, help="logs per corpus (default 48; quick 16)")
+    ap.add_argument("--speed-only", action="store_true", help="only the compute time")
     opts = ap.parse_args(argv)
+    if opts.speed_only:
+        print_speed(load_pipeline())
+        return 0
     n = opts.n or (16 if opts.quick else 96)
     effects = [e for e in EFFECTS if opts.only in e[0]]
     cfg = load_pipeline()
@@ -241,12 +281,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'':<34} calibrate: {note}")
             true = load_pipeline(corpus / "true_pipeline.toml")
             print(_row(f"{label}: true finger", _score(corpus, true, work / f"t{k}")))
-    med, n_s = _speed(cfg)
-    ok = med <= 0.005
-    print(
-        f"\n== speed: estimate of one {n_s}-sample log ({n_s / 1000:.1f} s at 1 kHz): "
-        f"{med * 1e3:.2f} ms CPU (median of 60), target <= 5 ms: {'met' if ok else 'MISSED'}"
-    )
+    print_speed(cfg)
     return 0
 
 
