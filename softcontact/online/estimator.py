@@ -73,6 +73,9 @@ class OnlineSettings:
     max_attempts: int = 8
     #: T_a rise (N·mm) between two tries of the offline estimate.
     retry_nmm: float = 0.1
+    #: A finger standing still this long (s) after contact is classified on the K_c
+    #: windows it has (a hold, a stall at the current limit).
+    stop_s: float = 0.05
 
 
 @dataclass
@@ -89,7 +92,7 @@ class _Closing:
     contact_env_nmm: float = math.nan
     #: The sample of the contact instant the trigger located (absolute).
     contact_sample: int = -1
-    moving: bool = False
+    still: int = 0  # samples since the motor last turned forward
 
 
 class OnlineEstimator:
@@ -213,11 +216,13 @@ class OnlineEstimator:
         det = self._det
         if det is not None and not c.contact and det.at(self._buf, i):
             self._contact(c, i)
-        stopped = c.moving and d != 1
-        c.moving = d == 1
+        # The finger has stood still (or opened) for ``stop_s``: the closing's torque has
+        # stopped rising, and the K_c windows it has are all it will have.
+        c.still = 0 if d == 1 else c.still + 1
+        stopped = c.still == self._stop_samples
         waiting = c.contact and not c.classified and c.attempts < self.settings.max_attempts
         if waiting and (c.env_nmm >= c.next_try_nmm or (stopped and c.attempts > 0)):
-            self._try_classify(c, i)
+            self._try_classify(c, i, stopped=stopped)
 
     def _start_closing(self, i: int) -> None:
         buf, cfg = self._buf, self.ctx.settings
@@ -230,6 +235,7 @@ class OnlineEstimator:
         self._n_closings += 1
         if self._det is None:
             self._det = Stiffening(self.settings.detector, self._causal.step_s, self.ctx)
+            self._stop_samples = max(1, round(self.settings.stop_s / self._causal.step_s))
         self._det.reset(start)
 
     def _release(self, i: int) -> None:
@@ -309,7 +315,7 @@ class OnlineEstimator:
         arrays = self._prefix(c, i)
         return estimate_finger(*arrays, ctx=self.ctx), arrays
 
-    def _try_classify(self, c: _Closing, i: int) -> None:
+    def _try_classify(self, c: _Closing, i: int, *, stopped: bool = False) -> None:
         """The offline estimate of the closing so far; ``classified`` when its K_c is
         measured on the window the whole closing would give."""
         est, arrays = self._estimate(c, i)
@@ -320,7 +326,7 @@ class OnlineEstimator:
             est = self._measured_at_contact(c, arrays)
             if est is None:
                 return
-        if not self._window_final(est, arrays):
+        if not stopped and not self._window_final(est, arrays):
             # The longer window of an MCP/PIP-range contact: look again once it is there.
             c.attempts -= 1
             cfg = self.ctx.settings
