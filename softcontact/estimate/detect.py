@@ -43,7 +43,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -451,20 +451,20 @@ def _stiffness_scan(ctx: EstimatorContext, fm: ForwardMotion) -> StiffnessScan |
         return "too few samples in the closing"
     reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
     hi = np.minimum(_first_at_least(env, env[k] + reach), m)
-
-    def z_score(pre_nmm: float) -> tuple[HingeFit, FloatArray]:
-        lo = np.maximum(_first_at_least(env, env[k] - pre_nmm), r0)
-        fit = hinge_scan(fm.thraw, fm.traw, k, lo, hi)
-        ratio = cfg.min_stiffness_ratio
-        se = np.sqrt(np.maximum(fit.var_slope_pre * ratio**2 + fit.var_slope_post, 1e-300))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            z = (fit.slope_post - ratio * fit.slope_pre) / se
-        return fit, np.where(np.isfinite(z) & (fit.slope_pre > 0), z, -np.inf)
-
-    fit, z = z_score(cfg.pre_window_nmm)
-    ok = z > cfg.min_significance
+    spans = [cfg.pre_window_nmm]
     if cfg.detect_pre_window_nmm > cfg.pre_window_nmm:
-        ok |= z_score(cfg.detect_pre_window_nmm)[1] > cfg.min_significance
+        spans.append(cfg.detect_pre_window_nmm)
+    # Both spans' hinges in one scan (the candidates are independent rows).
+    lo = np.concatenate([np.maximum(_first_at_least(env, env[k] - w), r0) for w in spans])
+    both = hinge_scan(fm.thraw, fm.traw, np.tile(k, len(spans)), lo, np.tile(hi, len(spans)))
+    ratio = cfg.min_stiffness_ratio
+    se = np.sqrt(np.maximum(both.var_slope_pre * ratio**2 + both.var_slope_post, 1e-300))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z_all = (both.slope_post - ratio * both.slope_pre) / se
+    z_all = np.where(np.isfinite(z_all) & (both.slope_pre > 0), z_all, -np.inf)
+    z = z_all[: k.size]
+    ok = (z_all.reshape(len(spans), k.size) > cfg.min_significance).any(axis=0)
+    fit = HingeFit(**{f.name: getattr(both, f.name)[: k.size] for f in fields(HingeFit)})
     return StiffnessScan(k, fit, z, np.flatnonzero(ok))
 
 
