@@ -322,6 +322,8 @@ class ModelFit:
     inflation: float
     n_used: int
     notes: tuple[str, ...] = ()
+    #: SD of τ when τ is fixed at a value another fit determined (:func:`_with_lag_of`).
+    tau_sd_s: float | None = None
 
     def params(self, spec: FreeFingerSpec) -> Params:
         """The fit's parameters in physical units."""
@@ -922,10 +924,12 @@ def _check_physical(ident: Identification) -> None:
 
 
 def _tau_determined(fit: ModelFit, spec: FreeFingerSpec) -> bool:
-    """τ is determined when free and known to max(10 ms, 25 %) at 1σ."""
-    if not fit.layout.tau_free:
+    """τ is determined when free (or fixed at another fit's value, :func:`_with_lag_of`) and
+    known to max(10 ms, 25 %) at 1σ."""
+    if not fit.layout.tau_free and fit.tau_sd_s is None:
         return False
-    tau, sd = fit.params(spec).tau, fit.sd("tau_s", spec)
+    tau = fit.params(spec).tau
+    sd = fit.sd("tau_s", spec) if fit.layout.tau_free else float(fit.tau_sd_s or 0.0)
     return bool(np.isfinite(sd) and sd <= max(0.01, 0.25 * tau))
 
 
@@ -937,7 +941,8 @@ def assemble(
     lay = fit.layout
     eta = p.gain / spec.gain_per_efficiency
     stiff, pre = _elastic_values(fit, spec)
-    tau_sd = fit.sd("tau_s", spec) if lay.tau_free else 0.0
+    tau_sd = fit.sd("tau_s", spec) if lay.tau_free else (fit.tau_sd_s or 0.0)
+    tau_ok = lay.tau_free or fit.tau_sd_s is not None
     return Identification(
         efficiency=_value(eta, eta * fit.sd("gain_rel", spec) / fit.x[0], spec.efficiency),
         friction_closing_a=_value(p.i_fc, fit.sd("i_fc", spec), spec.friction_a),
@@ -947,7 +952,7 @@ def assemble(
             spec.friction_opening_a,
             ok=lay.opening,
         ),
-        tau_s=_value(p.tau, tau_sd, spec.tau_s, ok=lay.tau_free),
+        tau_s=_value(p.tau, tau_sd, spec.tau_s, ok=tau_ok),
         stiffness=stiff,
         preload=pre,
         mode=lay.mode,
@@ -1024,6 +1029,24 @@ def _retune_tau(
     return replace(tuned, notes=fit.notes), masked
 
 
+def _with_lag_of(
+    fit: ModelFit, lag: ModelFit, raw: list[FitLog], spec: FreeFingerSpec, f_scale: float
+) -> tuple[ModelFit, list[FitLog]]:
+    """``fit`` (a common spring and preload scale) with τ fixed at the per-joint fit's.
+
+    When the joints' breakaways are not separable one common scale is kept, but a real
+    finger's breakaways scatter around it, and a common-scale fit whose lag may round them
+    takes that scatter for lag (80 ms came out 100–190 ms over ±10 % fingers). The
+    per-joint fit lets each breakaway sit where it is, so its τ is the lag's alone; the
+    other parameters are the common fit's again at that τ.
+    """
+    tau = lag.params(spec).tau
+    masked = [_without_stop_return(log, spec, tau) for log in raw]
+    fixed = replace(fit.layout, tau_free=False, tau_fixed=tau)
+    refit = _refit(fit, fixed, masked, spec, f_scale)
+    return replace(refit, tau_sd_s=lag.sd("tau_s", spec)), masked
+
+
 def _robust_scale(fit: ModelFit, logs: list[FitLog], spec: FreeFingerSpec) -> float:
     r = _residuals(fit.x, fit.layout, logs, spec)
     return max(3.0 * 1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
@@ -1071,7 +1094,12 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     if spec.names:
         joints = fit_joints(common, logs, spec, f_scale) if len(spec.names) > 1 else None
         chosen = choose_model(common, joints, logs, spec, f_scale)
+        per_joint = None
+        if joints is not None and chosen.layout.mode == "common":
+            per_joint, _ = _retune_tau(joints, raw, spec, f_scale)
         chosen, logs = _retune_tau(chosen, raw, spec, f_scale)
+        if per_joint is not None and _tau_determined(per_joint, spec):
+            chosen, logs = _with_lag_of(chosen, per_joint, raw, spec, f_scale)
     else:
         chosen = common
     notes = [] if opening else ["opening friction: no log opens the finger; left at nominal"]

@@ -160,3 +160,20 @@ def test_one_log_is_fast(tmp):
     t0 = time.perf_counter()
     identify([log], SPEC)
     assert time.perf_counter() - t0 < 3.0
+
+
+def test_lag_of_fingers_whose_springs_scatter(tmp):
+    """Six fingers whose springs and preloads are each drawn ±10 % around nominal, lag
+    80 ms, 5 mA: the breakaways are not separable, so one common scale is fitted, and the lag
+    must still come out within 2.5 SD plus 10 % (measured: 75–95 ms). A common-scale fit
+    left to find its own lag took the breakaways' scatter for lag rounding: 0–144 ms."""
+    rng = np.random.default_rng(5)
+    for d in range(6):
+        ks = {n: float(rng.uniform(0.9, 1.1)) for n in NAMES}
+        ts = {n: float(rng.uniform(0.9, 1.1)) for n in NAMES}
+        truth = Truth(tau=0.08, k_scale=ks, th0_scale=ts)
+        ident = identify([_log(tmp, f"scatter{d}", truth, seed=d, noise_a=0.005)], SPEC)
+        assert ident.mode == "common", ident.mode
+        tau = ident.tau_s
+        assert tau.determined, tau
+        assert abs(tau.value - 0.08) <= 2.5 * tau.sd + 0.008, (d, tau)
