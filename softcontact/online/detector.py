@@ -55,8 +55,6 @@ class DetectorSettings:
     z_departure: float = 4.0
     #: The longest reference line of the departure test (s).
     reference_s: float = 1.0
-    #: Correlation of the filtered signals: the slope SE is inflated by √(fs / (2·f_c)).
-    cutoff_hz: float = 25.0
 
 
 def _slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -75,7 +73,11 @@ def _slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 class Stiffening:
     """The detector of one finger's stream (sample step ``step_s``)."""
 
-    def __init__(self, s: DetectorSettings, step_s: float, ctx: EstimatorContext) -> None:
+    def __init__(
+        self, s: DetectorSettings, step_s: float, ctx: EstimatorContext, cutoff_hz: float
+    ) -> None:
+        """``cutoff_hz``: the causal filter's (the pipeline's ``ingest.filter_cutoff_hz``);
+        the filtered signals are correlated, so slope SEs are inflated by √(fs / (2·f_c))."""
         self.s = s
         dt = step_s if step_s > 0 else 1e-3
         self.grid = max(1, round(s.grid_s / dt))
@@ -84,7 +86,7 @@ class Stiffening:
         self.n_speed = max(3, round(s.speed_window_s / dt))
         self.n_reference = max(self.n_pre, round(s.reference_s / dt))
         self.needed = max(1, math.ceil(s.persist_s / (self.grid * dt)))
-        self.inflation = math.sqrt(max(1.0, 1.0 / (dt * 2.0 * s.cutoff_hz)))
+        self.inflation = math.sqrt(max(1.0, 1.0 / (dt * 2.0 * cutoff_hz)))
         self.theta_region = ctx.theta_break_rad + 0.03
         self.v_min = 5.0 * ctx.moving_velocity_rad_s
         self.steady = s.steady if ctx.lag_s > 0 else 0.0

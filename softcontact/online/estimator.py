@@ -234,7 +234,12 @@ class OnlineEstimator:
         self._closing = _Closing(self._n_closings, start)
         self._n_closings += 1
         if self._det is None:
-            self._det = Stiffening(self.settings.detector, self._causal.step_s, self.ctx)
+            self._det = Stiffening(
+                self.settings.detector,
+                self._causal.step_s,
+                self.ctx,
+                self.cfg.ingest.filter_cutoff_hz,
+            )
             self._stop_samples = max(1, round(self.settings.stop_s / self._causal.step_s))
         self._det.reset(start)
 
