@@ -106,10 +106,13 @@ class CausalState:
             sos = butter(ing.filter_order, ing.filter_cutoff_hz, btype="low", fs=fs, output="sos")
             self._fcur, self._fpos = _Sections(sos), _Sections(sos)
 
-    def step(self, t: float, cur: float, phi: float) -> list[tuple[float, float, int]]:
-        """Condition one sample; returns the (θ_a, T_a, direction) of the samples completed
-        by it, in order: none while the first :data:`RATE_SAMPLES` samples fix the rate,
-        then all of them at once, then one per sample."""
+    def step(
+        self, t: float, cur: float, phi: float
+    ) -> list[tuple[float, float, int, float, float]]:
+        """Condition one sample; returns the (θ_a, T_a, direction, raw θ_a, raw T_a) of the
+        samples completed by it, in order: none while the first :data:`RATE_SAMPLES` samples
+        fix the rate, then all of them at once, then one per sample. The raw pair is the same
+        conversion of the unfiltered sample."""
         if self._pending is not None:
             self._pending.append((t, cur, phi))
             if len(self._pending) < RATE_SAMPLES:
@@ -119,7 +122,7 @@ class CausalState:
             return [self._one(*p) for p in pending]
         return [self._one(t, cur, phi)]
 
-    def _one(self, t: float, cur: float, phi: float) -> tuple[float, float, int]:
+    def _one(self, t: float, cur: float, phi: float) -> tuple[float, float, int, float, float]:
         fc = self._fcur(cur) if self._fcur is not None else cur
         fp = self._fpos(phi) if self._fpos is not None else phi
         k = self.theta_per_motor_rad
@@ -144,4 +147,5 @@ class CausalState:
                 self._rest_n += 1
             self.phi_rest = self._rest_sum / self._rest_n
         i_f = self.i_close if d > 0 else self.i_open
-        return (fp - self.phi_rest) * k, self.gain * (fc - i_f * d), d
+        g, r = self.gain, self.phi_rest
+        return (fp - r) * k, g * (fc - i_f * d), d, (phi - r) * k, g * (cur - i_f * d)

@@ -146,8 +146,8 @@ class OnlineEstimator:
         self._buf.append(np.vstack([t, cur, phi, nan, nan, nan]))
         step = self._causal.step
         for tj, cj, pj in zip(t.tolist(), cur.tolist(), phi.tolist(), strict=True):
-            for th, ta, d in step(tj, cj, pj):
-                self._sample(self._done, th, ta, d)
+            for th, ta, d, thr, tar in step(tj, cj, pj):
+                self._sample(self._done, th, ta, d, thr, tar)
                 self._done += 1
         events, self._events = self._events, []
         return events
@@ -160,8 +160,8 @@ class OnlineEstimator:
             raise InputError(f"sample {self._buf.stop}: time does not increase")
         self._last_t = t
         self._buf.append1(t, cur, phi)
-        for th, ta, d in self._causal.step(t, cur, phi):
-            self._sample(self._done, th, ta, d)
+        for th, ta, d, thr, tar in self._causal.step(t, cur, phi):
+            self._sample(self._done, th, ta, d, thr, tar)
             self._done += 1
         if not self._events:
             return []
@@ -195,8 +195,9 @@ class OnlineEstimator:
 
     # -- per sample ---------------------------------------------------------------------
 
-    def _sample(self, i: int, th: float, ta: float, d: int) -> None:
-        """Sample ``i`` is conditioned: the decisions it brings."""
+    def _sample(self, i: int, th: float, ta: float, d: int, thr: float, tar: float) -> None:
+        """Sample ``i`` is conditioned (filtered θ_a, T_a, direction; raw θ_a, T_a): the
+        decisions it brings."""
         self._buf.set(i, th, ta, d)
         cfg = self.ctx.settings
         if not self._closed and th > cfg.closing_start_rad:
@@ -207,14 +208,16 @@ class OnlineEstimator:
             self._release(i)
         c = self._closing
         if c is not None and self._closed:
-            self._in_closing(c, i, ta, d)
+            self._in_closing(c, i, th, ta, d, thr, tar)
         if i % 1024 == 0:
             self._bound_memory(i)
 
-    def _in_closing(self, c: _Closing, i: int, ta: float, d: int) -> None:
+    def _in_closing(
+        self, c: _Closing, i: int, th: float, ta: float, d: int, thr: float, tar: float
+    ) -> None:
         c.env_nmm = max(c.env_nmm, ta)
         det = self._det
-        if det is not None and not c.contact and det.at(self._buf, i):
+        if det is not None and not c.contact and det.at(self._buf, i, th, thr, tar, d):
             self._contact(c, i)
         # The finger has stood still (or opened) for ``stop_s``: the closing's torque has
         # stopped rising, and the K_c windows it has are all it will have.
@@ -234,12 +237,7 @@ class OnlineEstimator:
         self._closing = _Closing(self._n_closings, start)
         self._n_closings += 1
         if self._det is None:
-            self._det = Stiffening(
-                self.settings.detector,
-                self._causal.step_s,
-                self.ctx,
-                self.cfg.ingest.filter_cutoff_hz,
-            )
+            self._det = Stiffening(self.settings.detector, self._causal.step_s, self.ctx)
             self._stop_samples = max(1, round(self.settings.stop_s / self._causal.step_s))
         self._det.reset(start)
 
