@@ -93,14 +93,19 @@ def test_servo_pause_and_reversal_no_event(back_rad):
 
 
 def test_servo_hand_built_contact_found():
-    """The hand-built servo trace of a DIP contact (independent of the simulator)."""
+    """The hand-built servo trace of a DIP contact (independent of the simulator): the
+    current alone shows it, and `contact` names the instant from the few tens of ms of
+    torque after it that the test needed (within 15 ms); `classified`, with its K_c window,
+    within 5 ms."""
     path = Path(link=7, fraction=0.8, ta_contact_nmm=17.0)
     lg = servo_trace(path, closing_knots(1.2), ta_limit_nmm=TA_LIMIT_NOMINAL)
     events = online(lg.t_s, lg.current_a, lg.position_rad)
     contact = next(e for e in events if e.kind == "contact")
-    assert abs(contact.data["t_s"] - lg.t_contact_s) <= 0.01
+    assert 0.0 <= contact.emitted_at_s - lg.t_contact_s <= 0.06
+    assert abs(contact.data["t_s"] - lg.t_contact_s) <= 0.015
     cls = next(e for e in events if e.kind == "classified")
     assert cls.data["phalanx"] == "DIP"
+    assert abs(cls.data["t_s"] - lg.t_contact_s) <= 0.005
 
 
 @pytest.mark.parametrize(
