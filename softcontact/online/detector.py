@@ -5,13 +5,15 @@ the torque keeps rising while the finger slows down, under a position servo the 
 its speed while the torque rises faster. On a grid of sample indices (every ``grid_s``) two
 tests run:
 
-- **slowing** (the encoder: a current ramp), in the causally filtered θ_a: the speed over
-  the last ``speed_window_s`` is below the ``pre_window_s`` before's over ``speed_drop`` but
-  above ``min_speed_fraction`` of it (a pause, a hold, a stall or a reversal brings it to
-  zero or below instead), and at least ``steady`` × its speed over the window before when
-  the finger has a lag (a lagged finger creeping to a stop after the drive stopped slows on
-  and on); it must hold for ``persist_s``, the pre-window (ending ``post_window_s`` before)
-  lie where every joint turns and the motor turn forward throughout;
+- **slowing** (the encoder: a current ramp), on the raw encoder angle (it knows θ_a to a
+  count; a causal filter would delay it): the speed over the last ``speed_window_s`` (or
+  half the finger's lag, if longer) is below the ``pre_window_s`` before's over
+  ``speed_drop`` but above ``min_speed_fraction`` of it (a pause, a hold, a stall or a
+  reversal brings it to zero or below instead), and at least ``steady`` × its speed over
+  the window before when the finger has a lag (a lagged finger creeping to a stop after the
+  drive stopped slows on and on); it must hold for ``persist_s``, the pre-window (ending
+  ``post_window_s`` before) lie where every joint turns and the motor turn forward
+  throughout;
 - **hinge** (the current: any drive, a position servo's only sign): the sequential
   likelihood-ratio test of :mod:`softcontact.online.hinge` on the raw samples, T_a rising
   above the line T_a(θ_a) of up to ``reference_s`` before, its threshold set by the
@@ -45,7 +47,7 @@ class DetectorSettings:
     #: The slowing test's pre-window ends this long before the grid point.
     post_window_s: float = 0.1
     speed_window_s: float = 0.01
-    persist_s: float = 0.03
+    persist_s: float = 0.02
     speed_drop: float = 1.4
     #: For a lagged finger (``finger.lag_time_constant_s`` > 0) the slower speed must hold:
     #: at least this fraction of the speed just before (a finger without lag stops at once).
@@ -92,7 +94,9 @@ class Stiffening:
         self.grid = max(1, round(s.grid_s / dt))
         self.n_pre = max(8, round(s.pre_window_s / dt))
         self.n_post = max(4, round(s.post_window_s / dt))
-        self.n_speed = max(3, round(s.speed_window_s / dt))
+        # A lagged finger creeping to a stop slows by e^(−w/τ) over a window w: at least half
+        # its lag, so that the creep fails ``steady`` (e^(−1/2) < 0.7) whatever the lag.
+        self.n_speed = max(3, round(max(s.speed_window_s, 0.5 * ctx.lag_s) / dt))
         self.needed = max(1, math.ceil(s.persist_s / (self.grid * dt)))
         g = self.grid * dt  # the grid step (s)
         self.ref_max = max(2, round(s.reference_s / g))
@@ -102,6 +106,7 @@ class Stiffening:
         self.z = threshold_z(s.false_alarm_per_s, s.tests_per_s)
         self.theta_region = ctx.theta_break_rad + 0.03
         self.v_min = 5.0 * ctx.moving_velocity_rad_s
+        self.theta_per_motor = ctx.theta_per_motor_rad
         self.steady = s.steady if ctx.lag_s > 0 else 0.0
         self.hinge = HingeScan()
         self.start = 0
@@ -171,7 +176,8 @@ class Stiffening:
             return False
         t = buf.view("t", lo, hi)
         t = t - t[-1]
-        th = buf.view("th", lo, hi)
+        # The raw encoder: it knows θ_a to a count, and the causal filter would delay it.
+        th = buf.view("phi", lo, hi) * self.theta_per_motor
         n = self.n_pre
         v_pre, _ = _slope(t[:n], th[:n])
         r_pre, _ = _slope(t[:n], buf.view("ta", lo, lo + n))
