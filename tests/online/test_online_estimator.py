@@ -160,3 +160,38 @@ def test_bad_input_one_message():
         on.update([0.01], [float("nan")], [1.0])
     with pytest.raises(ConfigError):
         OnlineEstimator(CFG.replace(joint_map=(), models=(CFG.finger,)), finger="thumb")
+
+
+@pytest.mark.parametrize("seed", [100, 101])
+def test_lagged_free_ramp_creeping_to_a_stop_no_event(seed):
+    """A finger with a 40 ms lag (the pipeline knows it) creeps to a stop after a current
+    ramp ends: its speed decays by e^(−t/τ) through every ratio a contact gives, but keeps
+    decaying, which a contact's speed does not."""
+    from dataclasses import replace
+
+    from softcontact.sim.commands import simulate_closing
+
+    cfg = CFG.replace(finger=replace(CFG.finger, lag_time_constant_s=0.04))
+    s = simulate_closing(CFG, link=None, drive="ramp", lag_s=0.04, noise_a=0.002, seed=seed)
+    on = OnlineEstimator(cfg)
+    events = on.update(s.t_s, s.current_a, s.position_rad) + on.finish()
+    assert not {"contact", "classified"} & set(kinds(events))
+
+
+def test_lagged_ramp_contact_found():
+    """The same lagged finger touching (DIP): `contact` once its speed has settled, a few
+    lag times after the true instant."""
+    from dataclasses import replace
+
+    from softcontact.sim.commands import simulate_closing
+
+    cfg = CFG.replace(finger=replace(CFG.finger, lag_time_constant_s=0.04))
+    s = simulate_closing(
+        CFG, link=7, fraction=0.8, ta_contact_nmm=17.0, radius_mm=8.0, drive="ramp",
+        lag_s=0.04, noise_a=0.002, seed=3,
+    )  # fmt: skip
+    on = OnlineEstimator(cfg)
+    events = on.update(s.t_s, s.current_a, s.position_rad) + on.finish()
+    contact = next(e for e in events if e.kind == "contact")
+    assert contact.data["trigger"] == "slowing"
+    assert 0.0 <= contact.emitted_at_s - s.truth.t_contact_s <= 5 * 0.04
