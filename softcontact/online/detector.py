@@ -125,7 +125,8 @@ class Stiffening:
         """Where the stiffening seen at ``i`` began, roughly (a hint for the refinement)."""
         if self.reason == "hinge":
             return self._onset
-        return i - self.n_post - self.needed * self.grid
+        # The slowing began within the speed window before the first grid point that passed.
+        return i - (self.needed - 1) * self.grid - self.n_speed
 
     def at(
         self, buf: SampleBuffer, i: int, th: float, th_raw: float, ta_raw: float, d: int

@@ -47,6 +47,7 @@ from softcontact.estimate.detect import (
     _refine,
     estimate_finger,
 )
+from softcontact.estimate.fitting import hinge_scan
 from softcontact.estimate.segment import _rest_middle
 from softcontact.online.buffer import SampleBuffer
 from softcontact.online.causal import CausalState
@@ -293,20 +294,26 @@ class OnlineEstimator:
         cfg = self.ctx.settings
         hint = self._det.onset(i) - c.seg_start
         found = int(np.clip(np.searchsorted(fm.idx, hint), fm.r0, fm.thf.size - 1))
-        cp = _refine(
-            found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
-            cfg.pre_window_nmm, cfg.kc_window_nmm,
-        )  # fmt: skip
-        meas = _measure_contact(self.ctx, fm, cp.idx, cfg.kc_window_nmm)
+        # A current ramp's contact shows in the encoder at once; a lagged finger rounds it.
+        slowed = self._det.reason == "slowing" and self.ctx.lag_s <= 0
+        det = self._det
+        around = (det.needed + 1) * det.grid + det.n_speed  # where the slowing began
+        k = _slowing_instant(fm, found, det.n_pre, around) if slowed else None
+        if k is None:
+            k = _refine(
+                found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
+                cfg.pre_window_nmm, cfg.kc_window_nmm,
+            ).idx  # fmt: skip
+        meas = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
         c.contact = True
-        c.contact_sample = c.seg_start + int(fm.idx[cp.idx])
-        c.contact_env_nmm = float(fm.env[cp.idx])
+        c.contact_sample = c.seg_start + int(fm.idx[k])
+        c.contact_env_nmm = float(fm.env[k])
         c.next_try_nmm = c.contact_env_nmm + cfg.kc_window_nmm + self.settings.retry_nmm
         self._emit(
             "contact",
             i,
             {
-                "t_s": float(fm.tt[cp.idx]),
+                "t_s": float(fm.tt[k]),
                 "ta_nmm": meas.ta_c_nmm,
                 "theta_a_rad": meas.theta_c_rad,
                 "trigger": self._det.reason,
@@ -404,3 +411,21 @@ class OnlineEstimator:
         row = est.row()
         row["t_s"] = row.pop("t_contact_s")
         self._emit("classified", i, row)
+
+
+def _slowing_instant(fm: ForwardMotion, found: int, pre: int, around: int) -> int | None:
+    """Where θ_a(time in motion) bends down, from the raw encoder: the continuous hinge of
+    least RSS with the candidates from ``around`` forward samples before ``found`` on, fitted
+    from ``pre`` samples before them. Under a current ramp the encoder shows the contact to a
+    sample or two from the first tens of ms after it, where the joint T_a(θ_a) hinge of the
+    refinement, in the current's noise, has too little torque after it yet. None where no
+    candidate slows."""
+    m = fm.thraw.size
+    lo = max(fm.r0, found - around - pre)
+    kk = np.arange(max(found - around, lo + 5), m - 4, dtype=np.int64)
+    if kk.size == 0:
+        return None
+    fit = hinge_scan(fm.t_move, fm.thraw, kk, np.full(kk.size, lo), np.full(kk.size, m))
+    rss = np.where(fit.slope_post < fit.slope_pre, fit.rss, np.inf)
+    j = int(np.argmin(rss))
+    return int(kk[j]) if np.isfinite(rss[j]) else None
