@@ -195,3 +195,18 @@ def test_lagged_ramp_contact_found():
     contact = next(e for e in events if e.kind == "contact")
     assert contact.data["trigger"] == "slowing"
     assert 0.0 <= contact.emitted_at_s - s.truth.t_contact_s <= 5 * 0.04
+
+
+@pytest.mark.parametrize(("link", "fraction"), [(1, 0.5), (5, 0.5), (7, 0.8)])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ramp_contact_named_by_the_encoder(link, fraction, seed):
+    """A current ramp's contact (hand-built, 5 mA of current noise): the finger slows at
+    once, so `contact` comes within 40 ms and names the instant to a few samples from the
+    encoder alone, however noisy the current."""
+    top = 23.0 + BAND
+    path = Path(link=link, fraction=fraction, ta_contact_nmm=17.0)
+    lg = ramp_trace(path, [(0.5, 0.0), (top / 4.0, top), (0.5, top)], noise_a=0.005, seed=seed)
+    contact = next(e for e in online(lg.t_s, lg.current_a, lg.position_rad) if e.kind == "contact")
+    assert contact.data["trigger"] == "slowing"
+    assert 0.0 <= contact.emitted_at_s - lg.t_contact_s <= 0.04
+    assert abs(contact.data["t_s"] - lg.t_contact_s) <= 0.003
