@@ -11,7 +11,8 @@ friction current ±30 % off the pipeline's.
 Figures: detection agreement (the online verdict of the closing, ``classified``, against
 offline ``contact_detected``) and the share of closings where a ``contact`` event was
 emitted that offline does not confirm; phalanx and DIP A/B agreement where both detected;
-median ``contact`` latency (``emitted_at_s`` − the simulator's true contact time);
+median ``contact`` latency (``emitted_at_s`` − the simulator's true contact time) and the
+median error of the instant it names (its ``t_s``);
 ``classified`` latency after the K_c window closes (the sample where offline's torque rise
 over its contact instant reaches the window it measured K_c over: 1.5 N·mm, or 3 N·mm where
 it takes the longer window); the per-sample cost with 1 and with 100 samples per update.
@@ -181,6 +182,7 @@ def _one(job: tuple) -> dict:
         on_ph=c.get("phalanx"),
         on_dip=c.get("dip_position"),
         t_contact_emit=contact[0].emitted_at_s if contact else float("nan"),
+        t_contact_est=contact[0].data["t_s"] if contact else float("nan"),
         trig=contact[0].data.get("trigger") if contact else "",
         drive=draw["drive"],
         link=draw["link"],
@@ -199,6 +201,11 @@ def _figures(rows: list[dict]) -> dict:
     lat = [
         r["t_contact_emit"] - r["t_true"] for r in rows if r["truth_contact"] and r["on_contact"]
     ]
+    err = [
+        abs(r["t_contact_est"] - r["t_true"])
+        for r in rows
+        if r["truth_contact"] and r["on_contact"]
+    ]
     cls = [r["t_cls_emit"] - r["close_s"] for r in both if np.isfinite(r["close_s"])]
     return {
         "n": len(rows),
@@ -208,6 +215,7 @@ def _figures(rows: list[dict]) -> dict:
         "dip": dip,
         "lat_ms": 1e3 * float(np.median(lat)) if lat else float("nan"),
         "lat90_ms": 1e3 * float(np.percentile(lat, 90)) if lat else float("nan"),
+        "t_err_ms": 1e3 * float(np.median(err)) if err else float("nan"),
         "cls_ms": 1e3 * float(np.median(cls)) if cls else float("nan"),
         "cls90_ms": 1e3 * float(np.percentile(cls, 90)) if cls else float("nan"),
         "us_1": float(np.mean([r["us_1"] for r in rows])),
@@ -239,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     print("== online estimator against offline `estimate` (simulated closings, 1 kHz)")
     print(
         f"{'corpus':<26} {'n':>4} {'detect':>7} {'spur':>6} {'phalanx':>7} {'DIP A/B':>7} "
-        f"{'contact ms':>10} {'p90':>6} {'classif ms':>10} {'p90':>6}"
+        f"{'contact ms':>10} {'p90':>6} {'t_s err':>7} {'classif ms':>10} {'p90':>6}"
     )
     for k, (label, sim_kw, cfg_kw) in enumerate(VARIANTS):
         m = n if k == 0 else max(n // 4, 10)
@@ -250,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{label:<26} {f['n']:>4} {f['det']:>7.1%} {f['spurious']:>6.1%} "
             f"{f['phalanx']:>7.1%} {f['dip']:>7.1%} {f['lat_ms']:>10.0f} {f['lat90_ms']:>6.0f} "
+            f"{f['t_err_ms']:>7.0f} "
             f"{f['cls_ms']:>10.0f} {f['cls90_ms']:>6.0f}  {_verdict(f)}"
         )
     us1, us100 = _cost(cfg, 20 if opts.quick else 40)
@@ -261,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         "targets: detect >= 99 %, phalanx >= 98 %, DIP A/B >= 97 %, contact latency <= 60 ms "
         "(median), classified <= 50 ms after the K_c window (median)\n"
-        "spur: closings with a `contact` event that offline does not confirm"
+        "spur: closings with a `contact` event that offline does not confirm; t_s err: median "
+        "|`contact` t_s - true contact| (ms)"
     )
     return 0
 
