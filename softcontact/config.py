@@ -252,6 +252,11 @@ class EstimateConfig:
     min_confidence: float = 0.8
     #: Relative model uncertainty on K_c added in quadrature to the fit's uncertainty.
     model_rel_uncertainty: float = 0.04
+    #: Degrees of freedom ν of the Student-t likelihood of a measured K_c about a hypothesis
+    #: (docs/model.md §7): the SD is itself estimated from a few independent samples and the
+    #: model's errors are not Gaussian, so a K_c a few SDs from a hypothesis does not rule it
+    #: out. Large (1e6) is the Gaussian.
+    kc_error_dof: float = 5.0
     #: DIP fraction boundary between position A and B (docs/formats.md: 0.6).
     dip_ab_boundary: float = 0.6
     #: DIP position (A/B) posterior below this: status ambiguous (the A/B call is still made).
@@ -458,6 +463,7 @@ RANGES: dict[str, Range] = {
     "estimate.pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.min_confidence": Range(0.0, 1.0),
     "estimate.model_rel_uncertainty": Range(0.0, 10.0),
+    "estimate.kc_error_dof": Range(1.0, 1e6),
     "estimate.dip_ab_boundary": Range(0.0, 1.0),
     "estimate.min_dip_confidence": Range(0.0, 1.0),
     "estimate.friction_coefficients": Range(0.0, 10.0),

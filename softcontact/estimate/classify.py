@@ -499,6 +499,18 @@ def _dip_share(
     return ("A" if p_a >= 0.5 else "B"), p_a
 
 
+def log_likelihood(z: FloatArray, sd: FloatArray, dof: float) -> FloatArray:
+    """Log density, up to a constant, of a measured K_c that lies ``z`` SDs (``sd``) from a
+    hypothesis: Student-t with ``dof`` degrees of freedom, Gaussian for ``dof = inf``.
+
+    The t's constant depends on ν alone, so the posterior needs only the kernel; the
+    −log(sd) term weighs hypotheses whose SD differs (ρ·K_c grows with K_c).
+    """
+    if math.isinf(dof):
+        return -0.5 * z**2 - np.log(sd)
+    return -0.5 * (dof + 1.0) * np.log1p(z**2 / dof) - np.log(sd)
+
+
 def classify_kc(
     model: FingerModel,
     ta_lookup_nmm: float,
@@ -507,6 +519,7 @@ def classify_kc(
     *,
     model_rel_uncertainty: float,
     dip_ab_boundary: float,
+    kc_error_dof: float = math.inf,
     fractions: NDArray[np.float64] | None = None,
     grid: NDArray[np.float64] | None = None,
     modes: Sequence[str] = MODES,
@@ -525,6 +538,8 @@ def classify_kc(
     kc_nmm_per_rad, kc_sd_nmm_per_rad : the measured K_c and its 1-σ uncertainty, N·mm/rad.
     model_rel_uncertainty : relative model uncertainty ρ (dimensionless).
     dip_ab_boundary : fraction of link 7 separating DIP positions A and B.
+    kc_error_dof : degrees of freedom ν of the Student-t likelihood of K_c about each
+        hypothesis (:func:`log_likelihood`); ``inf`` is the Gaussian.
     fractions : (nf,) fractions of the link length to consider (default 0.01..0.99).
     grid : (n_links, nf) sliding model K_c at ``ta_lookup_nmm`` if already known (e.g.
         :meth:`KcTable.at`); computed from the model otherwise.
@@ -567,7 +582,7 @@ def classify_kc(
         raise ModelError("no contact hypothesis is possible (friction limit too low?)")
     sd = np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * kc_grid) ** 2)
     z = (kc_nmm_per_rad - kc_grid) / sd
-    loglik = np.where(possible, -0.5 * z**2 - np.log(sd), -np.inf)
+    loglik = np.where(possible, log_likelihood(z, sd, kc_error_dof), -np.inf)
     lp = loglik + logw
     phal = np.array(model.phalanx)
     present = [p for p in PHALANGES if np.any(phal == p) and possible[:, phal == p].any()]

@@ -848,6 +848,7 @@ def _classify_into(
         kc,
         kc_sd,
         model_rel_uncertainty=cfg.model_rel_uncertainty,
+        kc_error_dof=cfg.kc_error_dof,
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
         grid=ctx.kc_table.at(ta_lookup),
