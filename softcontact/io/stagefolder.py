@@ -18,7 +18,9 @@ One module, used by every command (docs/formats.md: Stage folders):
   removes only such marked staging folders, and only once their pid is gone. SIGINT and
   SIGTERM are held back while a folder is swapped in, so a folder is either published
   whole or not at all; :func:`published` lists what this process has published.
-* :func:`atomic_file` writes one file to a temporary sibling and renames it into place.
+* :func:`atomic_file` writes one file to a temporary sibling and renames it into place; a
+  sibling left for the same file by a process that is gone is removed
+  (:func:`clean_stale_tmp`).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ __all__ = [
     "atomic_file",
     "check_ours",
     "clean_stale",
+    "clean_stale_tmp",
     "folder_lock",
     "log_id_of",
     "partition_name",
@@ -411,17 +414,47 @@ def staged(out: Path) -> Iterator[Path]:
         raise
 
 
+def _tmp_suffix(final: Path) -> str:
+    return f"-{final.name}"[:80]
+
+
+def clean_stale_tmp(final: Path) -> list[Path]:
+    """Remove the temporary files of :func:`atomic_file` for ``final`` whose process is
+    gone (a write killed outright, e.g. by SIGKILL); return them. Only regular files named
+    ``.softcontact-tmp-<pid>-<random><suffix of final>`` are candidates."""
+    removed: list[Path] = []
+    suffix = _tmp_suffix(final)
+    try:
+        entries = list(final.parent.iterdir())
+    except OSError:
+        return removed
+    for f in entries:
+        name = f.name
+        if not (name.startswith(_TMP_PREFIX) and name.endswith(suffix)):
+            continue
+        pid_text = name[len(_TMP_PREFIX) :].split("-", 1)[0]
+        if not pid_text.isdigit() or pid_alive(int(pid_text)):
+            continue
+        if f.is_file() and not f.is_symlink():
+            with contextlib.suppress(OSError):
+                f.unlink()
+                removed.append(f)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
-    On an exception the temporary file is removed and ``path`` is left as it was.
+    On an exception the temporary file is removed and ``path`` is left as it was. A
+    temporary file for the same ``path`` left by a process that is gone is removed first.
     """
     final = Path(path)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale_tmp(final)
         fd, tmp_name = tempfile.mkstemp(
-            prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=f"-{final.name}"[:80], dir=final.parent
+            prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=_tmp_suffix(final), dir=final.parent
         )
         os.close(fd)
     except OSError as exc:

@@ -18,6 +18,7 @@ from softcontact.io.stagefolder import (
     MAX_PARTITION_NAME,
     STAGING_MARKER,
     STAGING_PREFIX,
+    atomic_file,
     check_ours,
     clean_stale,
     folder_lock,
@@ -174,3 +175,29 @@ def test_a_signal_whose_exception_was_lost_still_stops_the_publish(tmp_path, mon
     assert caught.value.exit_code == 143
     assert not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".softcontact-")]
+
+
+def test_a_single_file_write_killed_outright_leaves_nothing_after_the_next_write(tmp_path):
+    out = tmp_path / "calibrated.toml"
+    killed = (
+        "import os, signal, sys\n"
+        "from softcontact.io.stagefolder import atomic_file\n"
+        "with atomic_file(sys.argv[1]) as tmp:\n"
+        "    tmp.write_text('half')\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", killed, str(out)], check=False)
+    assert done.returncode == -9
+    left = [p for p in tmp_path.iterdir() if p.name.startswith(".softcontact-tmp-")]
+    assert len(left) == 1 and not out.exists()
+    # what is not a dead writer's temporary file of this name stays
+    mine = tmp_path / f".softcontact-tmp-{os.getpid()}-abcdefgh-calibrated.toml"
+    other = tmp_path / f".softcontact-tmp-{_dead_pid()}-abcdefgh-other.toml"
+    users = tmp_path / ".softcontact-tmp-notes-calibrated.toml"
+    for p in (mine, other, users):
+        p.write_text("keep")
+    with atomic_file(out) as tmp:
+        tmp.write_text("whole")
+    assert out.read_text() == "whole"
+    assert not left[0].exists()
+    assert all(p.read_text() == "keep" for p in (mine, other, users))
