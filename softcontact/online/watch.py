@@ -4,12 +4,15 @@ Sources (:func:`batches`) yield the samples that arrived since the last call, as
 ``(finger, t_s, current_a, motor_position_rad)`` arrays per finger:
 
 - **CSV** (a file, or ``-`` for stdin) is parsed line by line as it is appended, with the
-  pipeline's ``[ingest.csv]`` columns, delimiter, decimal mark and units (a partial last
-  line waits for its newline);
+  pipeline's ``[ingest.csv]`` columns, delimiter, decimal mark and units, ISO 8601 time
+  included (a partial last line waits for its newline);
 - **MCAP** files are read with ingest's own readers; while a file grows (``follow``) it is
   read again whenever its size changes and only the samples after the last one seen are
   passed on (a recording's file is re-read from the start, which is fine for the minutes a
   recorder's split file lasts; an unfinished file is read as far as ingest salvages it).
+
+An encoder that wraps (``position_wrap_counts`` of ``[ingest.csv]`` or ``[ingest.mcap]``) is
+unwrapped per finger as the samples arrive, as ingest unwraps a whole log.
 
 :func:`run_watch` feeds every finger's samples, one at a time in the order they were
 logged, to its own :class:`~softcontact.online.OnlineEstimator` and writes one line per
@@ -22,14 +25,15 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 
 from softcontact.config import PipelineConfig
-from softcontact.errors import ConfigError, ReaderError, UsageError
-from softcontact.ingest.backends import MCAP_MAGIC, backend_for
+from softcontact.errors import ReaderError, UsageError
+from softcontact.ingest.backends import MCAP_MAGIC, backend_for, wrap_period_rad
 from softcontact.ingest.backends.csv_ import _TIME_SCALE
 from softcontact.online.estimator import OnlineEstimator
 from softcontact.online.events import Event
@@ -44,9 +48,8 @@ class _CsvLines:
 
     def __init__(self, name: str, cfg: PipelineConfig) -> None:
         c = cfg.ingest.csv
-        if c.time_unit == "iso8601":
-            raise ConfigError(f"{name}: watch reads numeric time columns, not iso8601")
         self.name, self.cfg, self.c = name, cfg, c
+        self.iso = c.time_unit == "iso8601"
         self.cols: dict[str, int] | None = None
         self.line = 0
         self.rest = b""
@@ -56,7 +59,8 @@ class _CsvLines:
             scale_pos = 2.0 * math.pi / cfg.actuator.counts_per_rev
         if c.position_side == "output":
             scale_pos *= cfg.actuator.gear_ratio
-        self.scale = (_TIME_SCALE[c.time_unit], 1e-3 if c.current_unit == "mA" else 1.0, scale_pos)
+        t_scale = 1.0 if self.iso else _TIME_SCALE[c.time_unit]
+        self.scale = (t_scale, 1e-3 if c.current_unit == "mA" else 1.0, scale_pos)
 
     def feed(self, data: bytes) -> Batch:
         lines = (self.rest + data).split(b"\n")
@@ -95,6 +99,9 @@ class _CsvLines:
         vals = []
         for role, k in zip(("time", "current", "position"), self.scale, strict=True):
             cell = cells[cols[role]]
+            if role == "time" and self.iso:
+                vals.append(self._iso(cell))
+                continue
             try:
                 v = float(cell.replace(self.c.decimal, ".") if self.c.decimal != "." else cell)
             except ValueError:
@@ -111,24 +118,60 @@ class _CsvLines:
         self.last_t[finger] = vals[0]
         return finger, (vals[0], vals[1], vals[2])
 
+    def _iso(self, cell: str) -> float:
+        """An ISO 8601 time cell → seconds since the Unix epoch (no zone means UTC), as
+        ingest reads it (to the microsecond)."""
+        try:
+            d = datetime.fromisoformat(cell)
+        except ValueError:
+            raise ReaderError(
+                f"{self.name}: line {self.line}: column {self.c.time_column!r}: "
+                f"{cell[:40]!r} is not an ISO 8601 time (ingest.csv.time_unit)"
+            ) from None
+        return (d if d.tzinfo else d.replace(tzinfo=UTC)).timestamp()
+
+
+class _Unwrap:
+    """Per-finger unwrapping of a wrapping encoder across batches (``period`` 0: none)."""
+
+    def __init__(self, period_rad: float) -> None:
+        self.period = period_rad
+        self.last: dict[str, float] = {}
+
+    def __call__(self, batch: Batch) -> Batch:
+        if self.period <= 0:
+            return batch
+        out: Batch = []
+        for f, t, c, p in batch:
+            prev = self.last.get(f)
+            u = np.unwrap(p if prev is None else np.r_[prev, p], period=self.period)
+            u = u if prev is None else u[1:]
+            if u.size:
+                self.last[f] = float(u[-1])
+            out.append((f, t, c, u))
+        return out
+
 
 def _csv_batches(stream: IO[bytes], name: str, cfg: PipelineConfig, follow: bool, poll_s: float):
     parser = _CsvLines(name, cfg)
+    c = cfg.ingest.csv
+    unwrap = _Unwrap(wrap_period_rad(c.position_wrap_counts, cfg, c.position_side))
     read = getattr(stream, "read1", stream.read)
     while True:
         data = read(1 << 16)
         if data:
-            yield parser.feed(data)
+            yield unwrap(parser.feed(data))
             continue
         if not follow:
             break
         time.sleep(poll_s)
     if parser.rest.strip():
-        yield parser.feed(b"\n")
+        yield unwrap(parser.feed(b"\n"))
 
 
 def _mcap_batches(path: Path, cfg: PipelineConfig, follow: bool, poll_s: float):
     seen: dict[str, float] = {}
+    unwrap: _Unwrap | None = None
     size = -1
     while True:
         now = path.stat().st_size
@@ -141,7 +184,8 @@ def _mcap_batches(path: Path, cfg: PipelineConfig, follow: bool, poll_s: float):
                     raise
                 read = None  # the recorder is mid-write: try again when it grew
             if read is not None:
-                yield _new_samples(read.table, seen)
+                unwrap = unwrap or _Unwrap(read.position_period_rad)
+                yield unwrap(_new_samples(read.table, seen))
         if not follow:
             return
         time.sleep(poll_s)

@@ -8,9 +8,11 @@ import signal
 import subprocess
 import sys
 import time
+from datetime import UTC
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.online.online_helpers import closing
 
@@ -189,3 +191,91 @@ def test_follow_mcap_growing(tmp_path):
     watch.send_signal(signal.SIGINT)
     _, err = watch.communicate(timeout=60)
     assert watch.returncode == 0, err
+
+
+def _events_of(log: Path, cfg) -> list:
+    from softcontact.online.watch import run_watch
+
+    out: list = []
+    run_watch(str(log), cfg, follow=False, write=out.append)
+    return out
+
+
+def _with_csv(**kw):
+    from dataclasses import replace
+
+    from tests.online.online_helpers import CFG
+
+    return replace(CFG, ingest=replace(CFG.ingest, csv=replace(CFG.ingest.csv, **kw)))
+
+
+def test_iso8601_time_gives_the_events_of_numeric_time(tmp_path):
+    from datetime import datetime
+
+    t, cur, phi, _ = closing(7, 0.8, "ramp")
+    t0 = 1_700_000_000.0
+    iso = [
+        datetime.fromtimestamp(t0 + x, tz=UTC).isoformat().replace("+00:00", "Z")
+        for x in t.tolist()
+    ]
+    rows = zip(iso, cur.tolist(), phi.tolist(), strict=True)
+    a = tmp_path / "iso.csv"
+    a.write_text(
+        "time_s,current_a,position_rad\n" + "".join(f"{x},{c!r},{p!r}\n" for x, c, p in rows)
+    )
+    b = tmp_path / "num.csv"
+    rows = zip((t0 + t).tolist(), cur.tolist(), phi.tolist(), strict=True)
+    b.write_text(
+        "time_s,current_a,position_rad\n" + "".join(f"{x!r},{c!r},{p!r}\n" for x, c, p in rows)
+    )
+    ev_iso = _events_of(a, _with_csv(time_unit="iso8601"))
+    ev_num = _events_of(b, _with_csv())
+    assert [e.kind for e in ev_iso] == [e.kind for e in ev_num] != []
+    for x, y in zip(ev_iso, ev_num, strict=True):
+        dx, dy = x.to_dict(), y.to_dict()
+        assert abs(dx["emitted_at_s"] - dy["emitted_at_s"]) < 2e-6  # ISO text holds µs
+        assert dx.get("phalanx") == dy.get("phalanx")
+        assert dx["sample"] == dy["sample"]
+
+
+def test_iso8601_bad_cell_names_line_and_column(tmp_path):
+    log = tmp_path / "iso.csv"
+    log.write_text("time_s,current_a,position_rad\n2024-05-01T12:00:00Z,0.1,0.0\nlater,0.1,0.0\n")
+    from softcontact.errors import ReaderError
+
+    with pytest.raises(ReaderError) as err:
+        _events_of(log, _with_csv(time_unit="iso8601"))
+    assert str(err.value) == (
+        f"{log}: line 3: column 'time_s': 'later' is not an ISO 8601 time (ingest.csv.time_unit)"
+    )
+
+
+def test_a_wrapping_encoder_is_unwrapped_as_ingest_does(tmp_path):
+    from tests.online.online_helpers import CFG
+
+    t, cur, phi, _ = closing(7, 0.8, "ramp")
+    counts = phi * CFG.actuator.counts_per_rev / (2 * np.pi) + 1000.0
+    assert np.ptp(counts) > 5 * 4096  # it wraps many times in one closing
+
+    def write(name: str, pos: np.ndarray) -> Path:
+        rows = zip(t.tolist(), cur.tolist(), pos.tolist(), strict=True)
+        p = tmp_path / name
+        p.write_text(
+            "time_s,current_a,position_rad\n" + "".join(f"{a!r},{b!r},{c!r}\n" for a, b, c in rows)
+        )
+        return p
+
+    whole = _events_of(write("whole.csv", counts), _with_csv(position_unit="counts"))
+    wrapped_log = write("wrapped.csv", np.mod(counts, 4096.0))
+    wrapped = _events_of(
+        wrapped_log, _with_csv(position_unit="counts", position_wrap_counts=4096.0)
+    )
+    assert [e.kind for e in whole][:2] == ["contact", "classified"]
+    assert [(e.kind, e.sample) for e in wrapped] == [(e.kind, e.sample) for e in whole]
+    for a, b in zip(wrapped, whole, strict=True):  # unwrapping rounds in the last bits
+        for k, v in a.to_dict().items():
+            w = b.to_dict()[k]
+            assert (v == pytest.approx(w, rel=1e-9)) if isinstance(v, float) else v == w, k
+    # without the setting the wrapped log is not read as one closing
+    naive = _events_of(wrapped_log, _with_csv(position_unit="counts"))
+    assert [e.to_dict() for e in naive] != [e.to_dict() for e in whole]
