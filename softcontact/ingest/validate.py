@@ -15,6 +15,7 @@ row or message (``source_index`` of the backend) and the fault.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -47,6 +48,21 @@ class CleanSamples:
     motor_position_rad: np.ndarray
     #: Rows dropped for non-finite values, as ``"<where>: <what>"`` phrases.
     problems: tuple[str, ...]
+    #: The median interval between samples (s); None for a single sample. Computed once
+    #: here (a partition of the whole log) for the filter and the rate.
+    median_step_s: float | None = None
+
+
+def _all_usable(cols: tuple[np.ndarray, ...], limits: tuple[float, ...]) -> bool:
+    """Whether every value is finite and within its limit, from each column's minimum and
+    maximum (a NaN propagates into both): two reductions per column and no mask, the whole
+    cost of validating a clean log."""
+    for a, lim in zip(cols, limits, strict=True):
+        if len(a):
+            lo, hi = float(a.min()), float(a.max())
+            if not (-lim <= lo and hi <= lim and math.isfinite(lo) and math.isfinite(hi)):
+                return False
+    return True
 
 
 def _usable_rows(
@@ -54,16 +70,17 @@ def _usable_rows(
     limits: tuple[float, ...],
     where: Callable[[], np.ndarray],
     unit: str,
-) -> tuple[np.ndarray, list[str]]:
-    """Rows whose time, current and position are finite and within their physical limits,
-    and one phrase per kind of dropped value (naming its first row and the count)."""
+) -> tuple[np.ndarray | None, list[str]]:
+    """Rows whose time, current and position are finite and within their physical limits
+    (None: all of them), and one phrase per kind of dropped value (naming its first row and
+    the count)."""
+    if _all_usable(cols, limits):
+        return None, []
     finite = [np.isfinite(a) for a in cols]
     # Two comparisons, not |a|: no float temporary the size of the column (NaN: False).
     plausible = [(a <= lim) & (a >= -lim) for a, lim in zip(cols, limits, strict=True)]
     good = np.logical_and.reduce([*finite, *plausible])
     problems: list[str] = []
-    if good.all():
-        return good, problems
     names, units = ("time", "current", "position"), ("s", "A", "rad")
     for name, ok, fine, lim, u in zip(names, finite, plausible, limits, units, strict=True):
         for bad, what in (
@@ -129,7 +146,7 @@ def validate_finger(
 
     limits = (MAX_ABS_TIME_S, max_abs_current_a, MAX_ABS_POSITION_RAD)
     good, problems = _usable_rows((t, cur, pos), limits, where, unit)
-    if not good.all():
+    if good is not None:
         t, cur, pos = t[good], cur[good], pos[good]
         cache[0] = where(good)
     n = len(t)
@@ -137,18 +154,17 @@ def validate_finger(
         extra = " after dropping non-finite values" if problems else ""
         raise ReaderError(f"only {n} samples{extra} (ingest.min_samples = {min_samples})")
     dt = np.diff(t)
-    bad_order = dt <= 0
-    if bad_order.any():
-        k = int(np.argmax(bad_order)) + 1
+    if len(dt) and not dt.min() > 0:
+        k = int(np.argmax(dt <= 0)) + 1
         at = f"{unit} {int(where()[k])}"
         if dt[k - 1] == 0:
             raise ReaderError(f"{at}: duplicate time {t[k]:.9g} s (same as the sample before)")
         raise ReaderError(f"{at}: time goes backwards ({t[k]:.9g} s after {t[k - 1]:.9g} s)")
-    gaps = dt > max_gap_s
-    if gaps.any():
-        k = int(np.argmax(gaps)) + 1
+    if len(dt) and dt.max() > max_gap_s:
+        k = int(np.argmax(dt > max_gap_s)) + 1
         raise ReaderError(
             f"{unit} {int(where()[k])}: gap of {dt[k - 1]:.6g} s before this sample "
             f"(ingest.max_gap_s = {max_gap_s:g})"
         )
-    return CleanSamples(t, cur, pos, tuple(problems))
+    step = float(np.median(dt)) if len(dt) else None
+    return CleanSamples(t, cur, pos, tuple(problems), step)

@@ -303,6 +303,7 @@ def actuation_arrays(
     cfg: PipelineConfig,
     *,
     rest_motor_position_rad: float | None = None,
+    median_step_s: float | None = None,
 ) -> dict[str, np.ndarray]:
     """The derived SAMPLES columns of one finger's log.
 
@@ -315,6 +316,9 @@ def actuation_arrays(
     rest_motor_position_rad : float or None
         φ_rest when it is known from elsewhere (a stream whose initial rest has scrolled
         out of the samples given); None: from the initial rest of these samples.
+    median_step_s : float or None
+        The median interval of ``t_s`` (s) when the caller has it (validation computes
+        it); None: computed here.
 
     Returns
     -------
@@ -340,11 +344,13 @@ def actuation_arrays(
         if not finite.all():
             raise InputError(f"sample {int(np.argmin(finite))}: {name} is not finite")
     steps = np.diff(t)
-    if not (steps > 0).all():
+    lo, hi = float(steps.min()), float(steps.max())
+    if not lo > 0:
         raise InputError(f"sample {int(np.argmin(steps > 0)) + 1}: time does not increase")
-    dt = float(np.median(steps))
-    uniform = float(np.max(np.abs(steps - dt))) <= UNIFORM_TOLERANCE * dt
+    dt = float(np.median(steps)) if median_step_s is None else float(median_step_s)
     del steps
+    # max |step − dt| from the extreme steps (no temporary the size of the log).
+    uniform = max(hi - dt, dt - lo) <= UNIFORM_TOLERANCE * dt
     ing, act = cfg.ingest, cfg.actuator
     r1 = cfg.finger.joints[0].moment_arm_mm
     geo = {"gear_ratio": act.gear_ratio, "r1_mm": r1, "spool_radius_mm": act.spool_radius_mm}
