@@ -84,15 +84,21 @@ def _failed(path: Path, log_id: str, fmt: str | None, message: str) -> LogRead:
     return LogRead(path, log_id, fmt, (FingerRead(None, "failed", message, None),))
 
 
-def _samples_table(
-    log_id: str, finger: str, t, cur, pos, derived: dict[str, np.ndarray]
-) -> pa.Table:
+def _id_columns(read: ReadResult, finger: str, n: int) -> list:
+    """The ``log_id`` and ``finger`` columns of one finger's ``n`` samples. The read's own
+    columns are constant when it holds one finger: a slice of them costs nothing."""
     from softcontact.ingest.backends import repeat_string
 
+    log_ids = read.table.column("log_id").slice(0, n)
+    if read.single_finger is not None:
+        return [log_ids, read.table.column("finger").slice(0, n)]
+    return [log_ids, repeat_string(finger, n)]
+
+
+def _samples_table(ids: list, t, cur, pos, derived: dict[str, np.ndarray]) -> pa.Table:
     return pa.Table.from_arrays(
         [
-            repeat_string(log_id, len(t)),
-            repeat_string(finger, len(t)),
+            *ids,
             pa.array(t),
             pa.array(cur),
             pa.array(pos),
@@ -112,6 +118,8 @@ def _split_fingers(read: ReadResult) -> tuple[list[str], Iterator[tuple]]:
     rows whatever the number of fingers (filtering once per finger was quadratic)."""
     table = read.table
     cols = [table.column(c).to_numpy() for c in ("t_s", "current_a", "motor_position_rad")]
+    if read.single_finger is not None:
+        return [read.single_finger], iter([(read.single_finger, *cols, read.source_index)])
     enc = pc.dictionary_encode(table.column("finger"), null_encoding="encode").combine_chunks()
     names = enc.dictionary.to_pylist()
     if len(names) <= 1:
@@ -144,7 +152,13 @@ def _derived(clean: CleanSamples, cfg: PipelineConfig) -> dict[str, np.ndarray]:
     from softcontact.signal.actuation import actuation_arrays
 
     with np.errstate(all="ignore"):
-        derived = actuation_arrays(clean.t_s, clean.current_a, clean.motor_position_rad, cfg)
+        derived = actuation_arrays(
+            clean.t_s,
+            clean.current_a,
+            clean.motor_position_rad,
+            cfg,
+            median_step_s=clean.median_step_s,
+        )
     for name in ("ta_nmm", "theta_a_rad", "theta_a_velocity_rad_s"):
         finite = np.isfinite(derived[name])
         if not finite.all():
@@ -156,7 +170,7 @@ def _derived(clean: CleanSamples, cfg: PipelineConfig) -> dict[str, np.ndarray]:
 
 
 def _read_finger(
-    log_id: str, name: str, cols: tuple, read: ReadResult, cfg: PipelineConfig, prefix: str
+    name: str, cols: tuple, read: ReadResult, cfg: PipelineConfig, prefix: str
 ) -> FingerRead:
     """One finger of a read (``cols``: time, current, position, source index): validated,
     unwrapped, checked for plausibility and conditioned under its own model ``cfg``."""
@@ -180,12 +194,13 @@ def _read_finger(
         return FingerRead(name, "failed", prefix + detail, None)
     problems = file_problems + list(clean.problems)
     t = clean.t_s
-    step = float(np.median(np.diff(t))) if len(t) > 1 else None  # once, for both uses
+    step = clean.median_step_s
     warned = plausibility_warnings(
         t, clean.current_a, clean.motor_position_rad, cfg, read.format, step_s=step
     )
     notes = problems + list(warned)
-    samples = _samples_table(log_id, name, t, clean.current_a, clean.motor_position_rad, derived)
+    ids = _id_columns(read, name, len(t))
+    samples = _samples_table(ids, t, clean.current_a, clean.motor_position_rad, derived)
     return FingerRead(
         name,
         "partial" if problems else "ok",
@@ -240,7 +255,7 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
             results.append(FingerRead(name, "unmapped", f"{prefix}not estimated: {reason}", None))
             continue
         fcfg = cfg if model is cfg.finger else cfg.replace(finger=model)
-        results.append(_read_finger(log_id, name, (t, cur, pos, src), read, fcfg, prefix))
+        results.append(_read_finger(name, (t, cur, pos, src), read, fcfg, prefix))
     if not results:
         return _failed(path, log_id, read.format, f"{path}: no samples")
     return LogRead(path, log_id, read.format, tuple(results))

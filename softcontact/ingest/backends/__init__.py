@@ -74,6 +74,9 @@ class ReadResult:
     position_period_rad : float
         The motor-side angle (rad) at which the position sensor wraps (0: it does not);
         each finger's position is unwrapped after validation.
+    single_finger : str or None
+        The finger id of every row when the reader knows the log holds one finger (a CSV
+        file without a finger column): the rows are then not grouped by finger again.
     """
 
     table: pa.Table
@@ -82,6 +85,7 @@ class ReadResult:
     format: str
     problems: tuple[str, ...] = ()
     position_period_rad: float = 0.0
+    single_finger: str | None = None
 
     def index(self) -> np.ndarray:
         """``source_index`` as an array (computing it if it is lazy)."""

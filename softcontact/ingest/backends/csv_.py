@@ -266,7 +266,9 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     period = wrap_period_rad(c.position_wrap_counts, cfg, c.position_side)
     if "finger" not in keep:
         out = canonical_table(log_id, [cfg.finger.name], None, t, cur, pos)
-        return ReadResult(out, lines, "line", "csv", problems.lines(), period)
+        return ReadResult(
+            out, lines, "line", "csv", problems.lines(), period, single_finger=cfg.finger.name
+        )
     fcol = pc.utf8_trim_whitespace(table.column(keep["finger"]))
     if parse.repaired is not None:
         not_utf8 = pc.fill_null(pc.match_substring(fcol, "\ufffd"), False).to_numpy(
@@ -289,8 +291,9 @@ def _read(path: Path, cfg: PipelineConfig, log_id: str) -> ReadResult:
     enc = pc.dictionary_encode(fcol).combine_chunks()
     fingers = enc.dictionary.to_pylist()
     codes = enc.indices.to_numpy()
-    out = canonical_table(log_id, fingers, None if len(fingers) == 1 else codes, t, cur, pos)
-    return ReadResult(out, lines, "line", "csv", problems.lines(), period)
+    single = fingers[0] if len(fingers) == 1 else None
+    out = canonical_table(log_id, fingers, codes if single is None else None, t, cur, pos)
+    return ReadResult(out, lines, "line", "csv", problems.lines(), period, single_finger=single)
 
 
 def _utf8_repaired(path: Path, offset: int, block: int = 1 << 22) -> bytearray:
