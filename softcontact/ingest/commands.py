@@ -49,6 +49,7 @@ from softcontact.errors import UsageError
 from softcontact.ingest.backends import special_kind
 from softcontact.ingest.backends.rosbag2 import METADATA, bag_root, bag_sha256, log_id_of
 from softcontact.ingest.settings import ingest_settings, settings_digest
+from softcontact.io.samplesfile import write_samples
 from softcontact.io.stagefolder import (
     check_ours,
     clean_stale,
@@ -486,17 +487,9 @@ def _write_samples(
     tables = [f.samples for f in lr.fingers if f.samples is not None]
     if not tables:
         return None
-    whole = tables[0] if len(tables) == 1 else pa.concat_tables(tables)
     try:
         dest.parent.mkdir(parents=True)
-        # Dictionary encoding only pays for the ids and the direction; column
-        # statistics only for time (nothing filters on the others). Both halve write time.
-        pq.write_table(
-            whole,
-            dest,
-            use_dictionary=["log_id", "finger", "direction"],
-            write_statistics=["t_s"],
-        )
+        write_samples(tables, dest)
     except OSError as exc:  # e.g. a log_id too long for a folder name
         shutil.rmtree(dest.parent, ignore_errors=True)
         msg = f"{path}: cannot write its samples ({exc.strerror or exc}); log not ingested"
