@@ -31,7 +31,7 @@ from softcontact.ingest.plausible import plausibility_warnings
 from softcontact.schema import SAMPLES
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Callable, Iterator
 
     import pandas as pd
 
@@ -214,7 +214,13 @@ def _read_finger(
     )
 
 
-def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None) -> LogRead:
+def read_log(
+    path: str | Path,
+    cfg: PipelineConfig,
+    *,
+    log_id: str | None = None,
+    on_read: Callable[[], object] | None = None,
+) -> LogRead:
     """Read one motor log (any format) into per-finger SAMPLES tables.
 
     Parameters
@@ -225,6 +231,9 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
         The pipeline (column names, units, topics, filter and rest settings, actuator).
     log_id : str, optional
         Defaults to the file name without its extension.
+    on_read : callable, optional
+        Called once the file has been read, before validation and filtering (ingest
+        starts hashing the file then: the reader no longer needs the second core).
 
     Returns
     -------
@@ -245,6 +254,8 @@ def read_log(path: str | Path, cfg: PipelineConfig, *, log_id: str | None = None
             read = backend.read(path, cfg, log_id)
     except ReaderError as exc:
         return _failed(path, log_id, None, " ".join(str(exc).split()))
+    if on_read is not None:
+        on_read()
     results: list[FingerRead] = []
     names, fingers = _split_fingers(read)
     for name, t, cur, pos, src in fingers:

@@ -37,7 +37,7 @@ import hashlib
 import os
 import shutil
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -440,8 +440,7 @@ def _ingest_one(
     part = Path(partition_name(log_id)) / "part-0.parquet"
     try:
         if old is None:
-            lr = read_log(path, cfg, log_id=log_id)
-            return _write_hashed(lr, samples_dir / part, path, source, digest), False
+            return _read_hashed(path, log_id, cfg, samples_dir / part, source, digest), False
         sha = sha256_file(path)
     except OSError as exc:
         return [_bare_row(log_id, source, "", digest, _unreadable(path, exc))], False
@@ -457,18 +456,28 @@ def _ingest_one(
     return [{**failed, "sha256": sha}] if failed else _rows_for(lr, source, sha, digest), False
 
 
-def _write_hashed(
-    lr: LogRead, dest: Path, path: Path, source: str, digest: str
+def _read_hashed(
+    path: Path, log_id: str, cfg: PipelineConfig, dest: Path, source: str, digest: str
 ) -> list[dict[str, Any]]:
-    """Write the samples and hash the file's bytes meanwhile (hashlib and pyarrow's parquet
-    writer release the GIL; the writer keeps to one core, where the CSV reader would compete
-    for both); the log's LOGS rows. Raises OSError when the file cannot be hashed (then
-    nothing of it is kept)."""
+    """Read the log and write its samples, hashing the file's bytes meanwhile in another
+    thread, from the moment the file is read (hashlib and pyarrow's parquet writer release
+    the GIL; filtering and the writer leave the second core mostly idle, where the CSV
+    reader would compete for both); the log's LOGS rows. Raises OSError when the file
+    cannot be hashed (then nothing of it is kept)."""
+    from softcontact.ingest import read_log
+
     with ThreadPoolExecutor(1) as pool:
-        hashing = pool.submit(sha256_file, path)
+        hashing: list[Future] = []
+
+        def start() -> None:
+            hashing.append(pool.submit(sha256_file, path))
+
+        lr = read_log(path, cfg, log_id=log_id, on_read=start)
+        if not hashing:  # the file could not be read: its row still names its bytes
+            start()
         failed = _write_samples(lr, dest, path, source, digest)
         try:
-            sha = hashing.result()
+            sha = hashing[0].result()
         except OSError:
             shutil.rmtree(dest.parent, ignore_errors=True)
             raise
