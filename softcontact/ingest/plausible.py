@@ -43,14 +43,14 @@ JUMP_OVER_TYPICAL = 20.0
 
 def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt: str) -> list:
     act = cfg.actuator
-    mag = np.abs(cur)
-    peak = float(mag.max())
+    # max |i| from the extremes; |i| itself only where a check below needs it.
+    peak = max(float(cur.max()), -float(cur.min()))
     limit = act.current_limit_a
     unit_key = "ingest.csv.current_unit" if fmt == "csv" else "ingest.mcap.effort_meaning"
     # The percentile and the noise SD (each a partition of the whole log) only where the
     # peak says they can matter: no percentile exceeds the peak, and the noise only raises
     # the threshold of "over".
-    p99 = float(np.percentile(mag, 99)) if peak > LARGE_CURRENT_FACTOR * limit else 0.0
+    p99 = float(np.percentile(np.abs(cur), 99)) if peak > LARGE_CURRENT_FACTOR * limit else 0.0
     if p99 > LARGE_CURRENT_FACTOR * limit:
         return [
             f"current {p99:.4g} A (99th percentile) is over {LARGE_CURRENT_FACTOR:g}× "
@@ -61,7 +61,7 @@ def _current_warnings(cur: np.ndarray, pos: np.ndarray, cfg: PipelineConfig, fmt
     if peak > LIMIT_MARGIN * limit:
         # The current noise rides on a current held at the limit: only beyond it is "over".
         noise = noise_sd(cur)
-        over = mag > LIMIT_MARGIN * limit + NOISE_SDS * (noise if noise == noise else 0.0)
+        over = np.abs(cur) > LIMIT_MARGIN * limit + NOISE_SDS * (noise if noise == noise else 0.0)
         if over.any():
             out.append(
                 f"current beyond actuator.current_limit_a ({limit:g} A) in {int(over.sum())} "
@@ -98,10 +98,11 @@ def _rate_warning(t: np.ndarray, cfg: PipelineConfig, fmt: str, step_s: float | 
 
 
 def _jump_warning(t: np.ndarray, pos: np.ndarray, fmt: str) -> list:
-    step = np.abs(np.diff(pos))
+    step = np.diff(pos)
+    if len(step) == 0 or max(float(step.max()), -float(step.min())) <= JUMP_RAD:
+        return []  # no jump without a step over JUMP_RAD: neither |step| nor the median
+    np.abs(step, out=step)
     big = step > JUMP_RAD
-    if not big.any():  # no jump without a step over JUMP_RAD: the median is not needed
-        return []
     moving = step[step > 0]
     typical = float(np.median(moving))
     jumps = big & (step > JUMP_OVER_TYPICAL * typical)

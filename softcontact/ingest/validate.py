@@ -166,5 +166,5 @@ def validate_finger(
             f"{unit} {int(where()[k])}: gap of {dt[k - 1]:.6g} s before this sample "
             f"(ingest.max_gap_s = {max_gap_s:g})"
         )
-    step = float(np.median(dt)) if len(dt) else None
+    step = float(np.median(dt, overwrite_input=True)) if len(dt) else None  # dt is ours
     return CleanSamples(t, cur, pos, tuple(problems), step)

@@ -138,7 +138,8 @@ def velocity(x: np.ndarray, *, t_s: np.ndarray) -> np.ndarray:
     # ends: np.gradient's non-uniform formula costs several times more on long logs and
     # the signal is already low-passed.
     out = np.empty_like(x)
-    out[1:-1] = (x[2:] - x[:-2]) / (t[2:] - t[:-2])
+    inner = np.subtract(x[2:], x[:-2], out=out[1:-1])  # in place: one temporary fewer
+    np.divide(inner, t[2:] - t[:-2], out=inner)
     out[0] = (x[1] - x[0]) / (t[1] - t[0])
     out[-1] = (x[-1] - x[-2]) / (t[-1] - t[-2])
     return out
@@ -279,9 +280,9 @@ def rest_motor_position(
     if len(phi) == 0:
         raise InputError("no samples: the rest position is undefined")
     end = int(np.searchsorted(t, t[0] + rest_window_s, side="right"))
-    moving = np.flatnonzero(np.asarray(direction) != 0)
-    if len(moving):
-        end = min(end, int(moving[0]))
+    moving = np.asarray(direction)[:end] != 0  # only the window: motion after it is moot
+    if moving.any():
+        end = int(np.argmax(moving))
     return float(np.mean(phi[: max(end, 1)]))
 
 
