@@ -9,7 +9,9 @@ How it is written (docs/formats.md: Ingested logs), each setting for what it cos
 * dictionary encoding only for those two and ``direction``, column statistics only for
   ``t_s`` (nothing filters on the others);
 * no compression: the float columns are noise to a compressor (snappy gained 8 % of the
-  size and cost a third of the write), the others are dictionary runs already.
+  size and cost a third of the write), the others are dictionary runs already;
+* values handed to the encoders 256 Ki at a time, not pyarrow's 1 Ki (a tenth of the
+  write was per-batch overhead; pages stay near 2 MB).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ WRITE_OPTIONS = {
     "write_statistics": ["t_s"],
     "compression": "none",
     "store_schema": False,
+    "write_batch_size": 1 << 18,
 }
 
 _IDS = ("log_id", "finger")
