@@ -42,10 +42,11 @@ def _runs(tables: list[pa.Table], column: str) -> pa.DictionaryArray:
     """One dictionary array of ``column`` over ``tables`` (each constant in it)."""
     values = [t.column(column)[0].as_py() if t.num_rows else "" for t in tables]
     names = list(dict.fromkeys(values))
-    codes = np.repeat(
-        np.array([names.index(v) for v in values], dtype=np.int32),
-        [t.num_rows for t in tables],
-    )
+    sizes = [t.num_rows for t in tables]
+    if len(names) == 1:  # the usual case: zeros, which a calloc leaves untouched
+        codes = np.zeros(sum(sizes), dtype=np.int32)
+    else:
+        codes = np.repeat(np.array([names.index(v) for v in values], dtype=np.int32), sizes)
     return pa.DictionaryArray.from_arrays(pa.array(codes), pa.array(names, pa.string()))
 
 
