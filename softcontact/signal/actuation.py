@@ -169,19 +169,25 @@ def motion_direction(
     n = len(v)
     hi = float(rest_velocity_rad_s)
     lo = hi * float(release_fraction)
-    code = np.full(n, 2, dtype=np.int8)  # 2 = keep the previous state
-    code[v > hi] = 1
-    code[v < -hi] = -1
-    code[np.abs(v) <= lo] = 0
+    closing, opening = v > hi, v < -hi
+    rest = v <= lo
+    rest &= v >= -lo  # |v| <= lo without a float temporary (NaN: neither)
+    code = closing.view(np.int8) - opening.view(np.int8)
+    code[rest] = 0
     if n == 0:
         return code
-    if code[0] == 2:
-        code[0] = 0
-    idx = np.where(code != 2, np.arange(n), 0)
+    decided = closing | opening
+    decided |= rest
+    decided[0] = True  # the log starts at rest (code 0 unless it starts moving)
+    # The state of each sample: the code of the last decided sample at or before it.
+    idx = np.arange(n, dtype=np.int32 if n < 2**31 else np.int64)
+    idx *= decided
     np.maximum.accumulate(idx, out=idx)
-    out = code[idx]
+    out = code.take(idx)
     # A kept state must agree with the sign of the velocity (a jump across the dead band).
-    flip = (code == 2) & (out.astype(np.float64) * v < 0)
+    flip = (out > 0) & (v < 0)
+    flip |= (out < 0) & (v > 0)
+    flip &= ~decided
     out[flip] = 0
     return out
 

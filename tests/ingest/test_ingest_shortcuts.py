@@ -106,3 +106,27 @@ def test_a_bad_cell_mid_file_fails_the_log_and_leaves_no_samples(tmp_path):
     assert rows["good"]["sha256"] == hashlib.sha256(good.read_bytes()).hexdigest()
     assert not (out / "samples" / partition_name("bad")).exists()
     assert pq.read_table(out / "samples" / "good" / "part-0.parquet").num_rows == 6000
+
+
+def _direction_by_loop(v, hi, lo):
+    """The Schmitt trigger of motion_direction, one sample at a time (the reference)."""
+    out, state = np.zeros(len(v), np.int8), 0
+    for i, x in enumerate(v):
+        code = 0 if abs(x) <= lo else 1 if x > hi else -1 if x < -hi else None
+        if code is None:  # dead band: keep the state unless the velocity disagrees
+            out[i] = 0 if state * x < 0 else state
+        else:
+            out[i] = state = code
+    return out
+
+
+@pytest.mark.parametrize("fraction", [0.5, 1.0, 0.1])
+def test_motion_direction_is_the_schmitt_trigger(fraction):
+    from softcontact.signal.actuation import motion_direction
+
+    rng = np.random.default_rng(3)
+    v = np.concatenate([rng.normal(0, 0.05, 3000), rng.normal(0.3, 0.2, 2000), [np.nan, -0.0]])
+    v[rng.integers(0, len(v), 50)] *= -1
+    got = motion_direction(v, rest_velocity_rad_s=0.05, release_fraction=fraction)
+    assert got.dtype == np.int8
+    assert np.array_equal(got, _direction_by_loop(v, 0.05, 0.05 * fraction))
