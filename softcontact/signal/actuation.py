@@ -252,7 +252,10 @@ def actuation_torque_nmm(
     if i_open is None:
         i_open = friction_current_a
     if i_open == friction_current_a:
-        return gain * (i - friction_current_a * d)
+        # gain·(i − i_f·d), computed in one new array (d is ours only if it was converted).
+        out = np.multiply(d, friction_current_a, out=None if d is direction else d)
+        np.subtract(i, out, out=out)
+        return np.multiply(out, gain, out=out)
     return gain * (i - np.where(d > 0, friction_current_a, i_open) * d)
 
 
