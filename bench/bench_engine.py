@@ -1,0 +1,135 @@
+"""The estimator on logs of an independent contact engine (tests/engine/contact_engine.py).
+
+Our own simulator cannot judge the estimator: it shares the estimator's model. The engine is
+formulated independently (time-stepping backward Euler, penalty contacts, Coulomb stick/slip
+by anchor springs, Kelvin–Voigt joints). Each corpus is one real finger, 1 kHz CSV logs of
+ramps and servos with contacts on links 1–7 or none (radii 4–25 mm, contact torques
+14–20 N·mm), one effect switched on (or all). Every corpus is scored as a user meets it:
+`calibrate` on its free closing, then ingest + estimate with the pipeline it writes, scored
+by the report's own metrics (bench_estimate's helpers); then again with the engine's true
+finger (the estimator alone, without calibration's errors).
+
+    python bench/bench_engine.py [--n 48] [--out DIR] [--only LABEL] [--wrong]
+
+Corpora are cached under ``--out`` (default: a temporary folder) and reused when their
+parameters match.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_estimate import HEADER, LEGEND, _calibrated, _row, _score  # noqa: E402
+
+from softcontact.config import load_pipeline  # noqa: E402
+from tests.engine.contact_engine import K_PEN, Effects, write_corpus  # noqa: E402
+
+#: Current noise of every corpus but the noise one (A), as bench_estimate's nominal.
+BASE_NOISE = 0.002
+CORPORA: list[tuple[str, Effects]] = [
+    ("nominal", Effects()),
+    ("lag 80 ms", Effects(lag_s=0.08)),
+    ("noise 5 mA", Effects(noise_a=0.005)),
+    ("friction mu 0.6", Effects(mu=0.6)),
+    ("friction current +-50 %", Effects(friction_spread=0.5)),
+    ("finger +-10 %", Effects(finger_spread=0.1)),
+    (
+        "all: lag 80, 5 mA, mu 0.3, +-50 %, +-10 %",
+        Effects(lag_s=0.08, noise_a=0.005, mu=0.3, friction_spread=0.5, finger_spread=0.1),
+    ),
+]
+
+
+def _corpus(folder: Path, n: int, seed: int, fx: Effects, workers: int) -> float:
+    """Write (or reuse) one corpus; the seconds it took (0 when cached)."""
+    key = {"n": n, "seed": seed, "effects": dataclasses.asdict(fx), "k_pen": K_PEN, "v": 1}
+    stamp = folder / "corpus.json"
+    if stamp.is_file() and json.loads(stamp.read_text()) == key:
+        return 0.0
+    t0 = time.perf_counter()
+    write_corpus(folder, n, seed, fx, workers=workers)
+    stamp.write_text(json.dumps(key))
+    return time.perf_counter() - t0
+
+
+def wrong_cases(corpus: Path, estimates: Path) -> pd.DataFrame:
+    """Closings whose call disagrees with the engine: the estimate beside the truth."""
+    est = pd.read_parquet(estimates / "contacts.parquet")
+    est["log_id"] = est["log_id"].astype(str)
+    truth = pd.read_csv(corpus / "truth.csv", dtype={"log_id": str})
+    truth = truth.rename(columns={c: f"{c}_true" for c in truth.columns if c != "log_id"})
+    df = truth.merge(est, on="log_id")
+    det = df["contact_detected"].astype(bool)
+    wrong = det != (df["contact_true"].astype(str).str.lower() == "true")
+    wrong |= det & (df["phalanx"] != df["phalanx_true"])
+    dip = det & (df["phalanx_true"] == "DIP") & (df["phalanx"] == "DIP")
+    wrong |= dip & (df["dip_position"] != df["dip_position_true"])
+    cols = ["log_id", "drive_true", "link_true", "position_fraction_true", "radius_mm_true",
+            "ta_contact_nmm_true", "contact_mode_true", "kc_engine_tangent_nmm_per_rad_true",
+            "kc_engine_nmm_per_rad_true", "contact_detected", "phalanx", "link",
+            "position_fraction", "ta_contact_nmm", "kc_measured_nmm_per_rad", "confidence",
+            "status"]  # fmt: skip
+    return df.loc[wrong, [c for c in cols if c in df.columns]]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=48, help="closings per corpus")
+    ap.add_argument("--out", default="", help="folder for the corpora (default: a temp dir)")
+    ap.add_argument("--only", default="", help="only the corpora whose label contains this")
+    ap.add_argument("--workers", type=int, default=2, help="processes generating closings")
+    ap.add_argument("--wrong", action="store_true", help="list the wrong calls of each corpus")
+    opts = ap.parse_args(argv)
+    cfg = load_pipeline()
+    tmp = None if opts.out else tempfile.TemporaryDirectory(prefix="softcontact-engine-")
+    root = Path(opts.out or tmp.name)
+    t_all = time.perf_counter()
+    print("== estimator on the independent contact engine (engine -> CSV -> calibrate, ingest,")
+    print(
+        f"   estimate -> report metrics); {opts.n} closings per corpus, 1 kHz, k_pen {K_PEN:g} N/mm"
+    )
+    print(LEGEND)
+    print(HEADER)
+    for k, (label, fx) in enumerate(CORPORA):
+        if opts.only not in label:
+            continue
+        if label != "noise 5 mA" and not label.startswith("all"):
+            fx = dataclasses.replace(fx, noise_a=BASE_NOISE)
+        corpus = root / f"c{k}"
+        t_gen = _corpus(corpus, opts.n, 4200 + k, fx, opts.workers)
+        t0 = time.perf_counter()
+        cal, note = _calibrated(corpus, cfg, corpus / "k")
+        after = _score(corpus, cal, corpus / "a")
+        true = _score(corpus, load_pipeline(corpus / "true_pipeline.toml"), corpus / "t")
+        t_score = time.perf_counter() - t0
+        print(_row(f"{label}: after calibrate", after))
+        print(_row(f"{label}: true finger", true))
+        print(f"{'':<34} calibrate: {note}; engine {t_gen:.0f} s, score {t_score:.0f} s")
+        if opts.wrong:
+            with pd.option_context("display.width", 250, "display.max_columns", 30):
+                for tag in ("a", "t"):
+                    w = wrong_cases(corpus, corpus / tag / "estimates")
+                    if len(w):
+                        print(f"   wrong ({'calibrated' if tag == 'a' else 'true finger'}):")
+                        print(w.round(3).to_string(index=False))
+        sys.stdout.flush()
+    print(f"total {time.perf_counter() - t_all:.0f} s")
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""An independent time-stepping finger-object contact engine and its self-checks."""
