@@ -327,10 +327,11 @@ class Engine:
         return th, T, False
 
     def step(self, th_prev, dt, fr, *, ta=None, cmd=None, ta_limit=np.inf, guess=None, far=False):
-        """One backward-Euler step with the friction update: a stick trial; contacts whose
-        anchor force exceeds μ·f_n slip (re-solved with the cone-edge force). Returns θ,
-        T_a, the new friction state, whether the servo stalled, and the step's Contact
-        (None when ``far``: the caller knows the object cannot be reached this step)."""
+        """One backward-Euler step with the friction update: a stick trial (a contact new in
+        this step anchored where it began, the closest points at the step's start);
+        contacts whose anchor force exceeds μ·f_n slip (re-solved with the cone-edge
+        force). Returns θ, T_a, the new friction state, whether the servo stalled, and the
+        step's Contact (None when ``far``: the caller knows the object cannot be reached)."""
         args = (ta, cmd, ta_limit)
         if far or self.center is None:
             th, T = self.free_step(th_prev, dt, ta=ta, cmd=cmd)
@@ -340,6 +341,15 @@ class Engine:
             return th, T, fr, False, None
         th, T, stalled = self._drive_solve(th_prev, dt, fr, *args, guess)
         c = self.contact(th[None], fr)
+        fresh = (c.pen[0] > 0) & (fr.mode == 0) & (self.mu > 0)
+        if fresh.any():  # a touch in this step sticks from where it began (the step's start)
+            cp = self.contact(th_prev[None], fr)
+            d = self.center - cp.q[0]
+            w = self.center - self.radius * d / np.linalg.norm(d, axis=1)[:, None]
+            fr = fr.copy()
+            fr.mode[fresh], fr.s_a[fresh], fr.w_a[fresh] = 1, cp.s[0][fresh], w[fresh]
+            th, T, stalled = self._drive_solve(th_prev, dt, fr, *args, (th, T))
+            c = self.contact(th[None], fr)
         slip = (fr.mode == 1) & (self.k_tan * np.abs(c.stretch[0]) > self.mu * c.fn[0])
         if slip.any():
             fr = fr.copy()
