@@ -66,11 +66,7 @@ def _corpus(folder: Path, n: int, seed: int, fx: Effects, workers: int) -> float
 
 def wrong_cases(corpus: Path, estimates: Path) -> pd.DataFrame:
     """Closings whose call disagrees with the engine: the estimate beside the truth."""
-    est = pd.read_parquet(estimates / "contacts.parquet")
-    est["log_id"] = est["log_id"].astype(str)
-    truth = pd.read_csv(corpus / "truth.csv", dtype={"log_id": str})
-    truth = truth.rename(columns={c: f"{c}_true" for c in truth.columns if c != "log_id"})
-    df = truth.merge(est, on="log_id")
+    df = _joined(corpus, estimates)
     det = df["contact_detected"].astype(bool)
     wrong = det != (df["contact_true"].astype(str).str.lower() == "true")
     wrong |= det & (df["phalanx"] != df["phalanx_true"])
@@ -79,9 +75,28 @@ def wrong_cases(corpus: Path, estimates: Path) -> pd.DataFrame:
     cols = ["log_id", "drive_true", "link_true", "position_fraction_true", "radius_mm_true",
             "ta_contact_nmm_true", "contact_mode_true", "kc_engine_tangent_nmm_per_rad_true",
             "kc_engine_nmm_per_rad_true", "contact_detected", "phalanx", "link",
-            "position_fraction", "ta_contact_nmm", "kc_measured_nmm_per_rad", "confidence",
-            "status"]  # fmt: skip
+            "position_fraction", "dip_position", "ta_contact_nmm", "kc_measured_nmm_per_rad",
+            "confidence", "status"]  # fmt: skip
     return df.loc[wrong, [c for c in cols if c in df.columns]]
+
+
+def _joined(corpus: Path, estimates: Path) -> pd.DataFrame:
+    """Truth (columns suffixed ``_true``) beside the estimates, one row per closing."""
+    est = pd.read_parquet(estimates / "contacts.parquet")
+    est["log_id"] = est["log_id"].astype(str)
+    truth = pd.read_csv(corpus / "truth.csv", dtype={"log_id": str})
+    truth = truth.rename(columns={c: f"{c}_true" for c in truth.columns if c != "log_id"})
+    return truth.merge(est, on="log_id")
+
+
+def dip_away_from_boundary(corpus: Path, estimates: Path, margin: float = 0.1) -> str:
+    """DIP A/B among detected DIP contacts at least ``margin`` from the A/B boundary (the
+    corpora draw fractions uniformly, so some sit where no estimator can say A or B)."""
+    df = _joined(corpus, estimates)
+    dip = df["contact_detected"].astype(bool) & (df["link_true"] == 7)
+    far = dip & ((df["position_fraction_true"] - 0.6).abs() >= margin)
+    ok = far & (df["dip_position"] == df["dip_position_true"])
+    return f"DIP A/B at >= {margin:g} from the boundary {int(ok.sum())}/{int(far.sum())}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         f"   estimate -> report metrics); {opts.n} closings per corpus, 1 kHz, k_pen {K_PEN:g} N/mm"
     )
     print(LEGEND)
+    print(
+        "Here: no 'before' rows; 'true finger' is the engine's true_pipeline.toml, 'mode' and\n"
+        "K_c's truth the engine's (K_c MAE against the frictionless model at the label)."
+    )
     print(HEADER)
     for k, (label, fx) in enumerate(CORPORA):
         if opts.only not in label:
@@ -116,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         t_score = time.perf_counter() - t0
         print(_row(f"{label}: after calibrate", after))
         print(_row(f"{label}: true finger", true))
+        dips = [dip_away_from_boundary(corpus, corpus / t / "estimates") for t in ("a", "t")]
         print(f"{'':<34} calibrate: {note}; engine {t_gen:.0f} s, score {t_score:.0f} s")
+        print(f"{'':<34} {dips[0]} (true finger {dips[1].split()[-1]})")
         if opts.wrong:
             with pd.option_context("display.width", 250, "display.max_columns", 30):
                 for tag in ("a", "t"):
