@@ -10,17 +10,21 @@ __all__ = ["median", "noise_sd"]
 
 def median(a: ArrayLike) -> float:
     """``float(np.median(a))`` of a 1-d array, the same number at a fraction of the call's
-    overhead (one partition; the mean of the two middle values for an even count; NaN if any
-    value is NaN). The estimator takes a dozen medians of short arrays per closing."""
+    overhead (NaN if any value is NaN). The estimator takes a dozen medians of short arrays
+    per closing.
+
+    One partition at the middle, the cheapest numpy offers (several kth at once cost
+    several times one): NaN sorts last, so any NaN lands in the upper part, and for an
+    even count the lower middle value is the largest of the lower part."""
     a = np.asarray(a, dtype=float).ravel()
     n = a.size
     if n == 0:
         return float(np.median(a))  # numpy's warning and NaN
     h = n // 2
-    part = np.partition(a, [h - 1, h, n - 1] if n % 2 == 0 else [h, n - 1])
-    if np.isnan(part[-1]):
+    part = np.partition(a, h)
+    if np.isnan(part[h:].max()):
         return float("nan")
-    return float(part[h]) if n % 2 else float((part[h - 1] + part[h]) / 2.0)
+    return float(part[h]) if n % 2 else float((part[:h].max() + part[h]) / 2.0)
 
 
 def noise_sd(y: ArrayLike) -> float:
