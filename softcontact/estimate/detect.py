@@ -502,33 +502,63 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
             yield kk
 
 
-def _measure_contact(
-    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, window_nmm: float
-) -> ContactMeasurement:
-    """Step 4: K_c over ``window_nmm`` of torque rise after the refined instant,
-    self-calibrated by the preshaping slope before it (module docstring)."""
-    cfg = ctx.settings
-    env, thraw, traw, m = fm.env, fm.thraw, fm.traw, fm.thf.size
-    W_pre, W_post = cfg.pre_window_nmm, window_nmm
+@dataclass(frozen=True)
+class PreContact:
+    """Step 4's preshaping side at one refined instant, shared by every K_c window measured
+    from it: the samples before it (``pre_window_nmm``), their line, T_a at contact from it
+    and the gain correction (± SD, and a note when it is not applied)."""
+
+    kc_idx: int
+    pre: slice
+    fit: LineFit
+    ta_c_nmm: float
+    gain: float
+    gain_sd: float
+    note: str
+
+
+def _pre_contact(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> PreContact:
+    """The preshaping side of step 4 at ``kc_idx`` (:class:`PreContact`)."""
+    env, thraw, traw = fm.env, fm.thraw, fm.traw
     theta_c = float(thraw[kc_idx])
     tk = float(env[kc_idx])
-    post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
-    rise = float(env[min(post_hi, m - 1)] - tk)
-    post = slice(kc_idx, min(post_hi + 1, m))
-    pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), fm.r0)
+    pre_lo = max(int(_first_at_least(env, np.array([tk - ctx.settings.pre_window_nmm]))[0]), fm.r0)
     pre = slice(pre_lo, kc_idx + 1)
     pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
     ta_c = float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else tk
-    base = ContactMeasurement(kc_idx, theta_c, ta_c, rise, "too_short")
-    if post_hi >= m or rise < 0.95 * W_post:
+    g, g_sd, note = _preshaping_gain(ctx, fm, pre, pre_fit, tk)
+    return PreContact(kc_idx, pre, pre_fit, ta_c, g, g_sd, note)
+
+
+def _measure_contact(
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    kc_idx: int,
+    window_nmm: float,
+    pre: PreContact | None = None,
+) -> ContactMeasurement:
+    """Step 4: K_c over ``window_nmm`` of torque rise after the refined instant,
+    self-calibrated by the preshaping slope before it (module docstring); ``pre``: that
+    instant's :func:`_pre_contact` when already known."""
+    cfg = ctx.settings
+    env, thraw, traw, m = fm.env, fm.thraw, fm.traw, fm.thf.size
+    if pre is None or pre.kc_idx != kc_idx:
+        pre = _pre_contact(ctx, fm, kc_idx)
+    theta_c = float(thraw[kc_idx])
+    tk = float(env[kc_idx])
+    post_hi = int(_first_at_least(env, np.array([tk + window_nmm]))[0])
+    rise = float(env[min(post_hi, m - 1)] - tk)
+    post = slice(kc_idx, min(post_hi + 1, m))
+    base = ContactMeasurement(kc_idx, theta_c, pre.ta_c_nmm, rise, "too_short")
+    if post_hi >= m or rise < 0.95 * window_nmm:
         return base
     post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
     k_meas, k_sd = post_fit.slope, _slope_sd(ctx, fm, post, post_fit)
     if cfg.kc_fit in ("tangent", "hinge"):
-        win = slice(pre.start, post.stop)
+        win = slice(pre.pre.start, post.stop)
         kink = kink_fit(thraw[win], traw[win], x0=theta_c, curved=cfg.kc_fit == "tangent")
         k_meas, k_sd = kink.slope_post, kink.slope_post_sd
-    g, g_sd, note = _preshaping_gain(ctx, fm, pre, pre_fit, tk)
+    g, g_sd = pre.gain, pre.gain_sd
     kc = k_meas / g
     kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
     # A stiffening that does not hold up over the K_c window is noise, not contact.
@@ -539,7 +569,7 @@ def _measure_contact(
         kc_nmm_per_rad=kc,
         kc_sd_nmm_per_rad=kc_sd,
         gain=g,
-        note=note,
+        note=pre.note,
     )
 
 
@@ -601,11 +631,12 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     """
     cfg = ctx.settings
     base = _Window(cfg.kc_window_nmm)
-    meas, window = _measure_at(ctx, fm, cp.idx, base), base
+    pre = _pre_contact(ctx, fm, cp.idx)  # the same for both windows at the instant
+    meas, window = _measure_at(ctx, fm, cp.idx, base, pre), base
     if meas.outcome == "ok":
         longer = _longer_window(cfg, meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad)
         if longer is not None:
-            other = _measure_at(ctx, fm, cp.idx, longer)
+            other = _measure_at(ctx, fm, cp.idx, longer, pre)
             if _agrees(meas, other, longer):
                 meas, window = other, longer
     if meas.outcome != "ok" or cp.hi <= cp.lo:
@@ -639,11 +670,15 @@ def _longer_window(cfg: EstimateConfig, soft: bool) -> _Window | None:
 
 
 def _measure_at(
-    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, w: _Window
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    kc_idx: int,
+    w: _Window,
+    pre: PreContact | None = None,
 ) -> ContactMeasurement:
     """:func:`_measure_contact` over window ``w``, brought back to the ``kc_window_nmm``
     secant by the window's excess."""
-    m = _measure_contact(ctx, fm, kc_idx, w.nmm)
+    m = _measure_contact(ctx, fm, kc_idx, w.nmm, pre)
     if m.outcome != "ok" or (w.excess == 1.0 and w.excess_sd == 0.0):
         return m
     kc = m.kc_nmm_per_rad / w.excess
