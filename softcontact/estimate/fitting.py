@@ -92,13 +92,14 @@ def hinge_scans(
     computed together: the same numbers, with one array operation for all series where
     :func:`hinge_scan` would take one each (a few hundred candidates cost more in calls
     than in arithmetic)."""
-    xs = [np.asarray(x, dtype=float) for x, _ in series]
-    ys = [np.asarray(y, dtype=float) for _, y in series]
-    # Centre for numerical stability of the cumulative sums.
-    x0 = np.array([float(np.mean(x)) if x.size else 0.0 for x in xs])
-    y0 = [float(np.mean(y)) if y.size else 0.0 for y in ys]
-    xc = np.stack(xs) - x0[:, None]
-    yc = np.stack(ys) - np.array(y0)[:, None]
+    xs = np.stack([np.asarray(x, dtype=float) for x, _ in series])
+    ys = np.stack([np.asarray(y, dtype=float) for _, y in series])
+    # Centre for numerical stability of the cumulative sums (each row's mean is the one of
+    # the row alone).
+    x0 = xs.mean(axis=1) if xs.shape[1] else np.zeros(len(series))
+    y0 = ys.mean(axis=1) if ys.shape[1] else np.zeros(len(series))
+    xc = xs - x0[:, None]
+    yc = ys - y0[:, None]
     C = _cumsums(xc, yc)
     k = np.asarray(k, dtype=np.int64)
     lo = np.asarray(lo, dtype=np.int64)
@@ -107,7 +108,9 @@ def hinge_scans(
     # pre: lo..k -> [lo, k+1); post: k+1..hi-1 -> [k+1, hi). Both parts at once:
     # (B, 2, 6, K) for B series.
     at_k = C[:, :, k + 1]
-    S = np.stack([at_k - C[:, :, lo], C[:, :, hi] - at_k], axis=1)
+    S = np.empty((len(series), 2, 6, k.size))
+    np.subtract(at_k, C[:, :, lo], out=S[:, 0])
+    np.subtract(C[:, :, hi], at_k, out=S[:, 1])
     xk = xc[:, k][:, None]
 
     # Sums of d = x − x_k, d², d·y over each part.
@@ -175,7 +178,7 @@ def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = Tr
         return LineFit(nan, nan, nan, nan, n)
     w = np.ones(n)
     for it in range(2 if robust else 1):
-        sw = float(w.sum())
+        sw = float(w.sum()) if it else float(n)  # a sum of n ones is n exactly
         xm = float(w @ x) / sw
         ym = float(w @ y) / sw
         dx = x - xm
@@ -188,8 +191,8 @@ def line_fit(x: FloatArray, y: FloatArray, *, x0: float = 0.0, robust: bool = Tr
         if it == 0 and robust:
             # Huber weights with the residuals' MAD as scale (residuals of a LS fit have
             # zero mean, so the MAD about zero is enough).
-            scale = 1.4826 * median(np.abs(r)) or float(np.std(r)) or 1e-12
             ar = np.abs(r)
+            scale = 1.4826 * median(ar) or float(np.std(r)) or 1e-12
             w = np.minimum(1.0, 1.345 * scale / np.maximum(ar, 1e-300))
     sigma = float(np.sqrt(float(w @ (r * r)) / max(float(w.sum()) - 2.0, 1.0)))
     slope_sd = sigma / np.sqrt(sxx) * autocorrelation_inflation(r)
@@ -205,7 +208,7 @@ def autocorrelation_inflation(r: FloatArray) -> float:
     r = np.asarray(r, dtype=float)
     if r.size < 8:
         return 1.0
-    rc = r - r.mean()
+    rc = r - r.sum() / r.size  # r.mean(), the same number without its call overhead
     den = float(rc @ rc)
     if den <= 0:
         return 1.0
@@ -231,7 +234,7 @@ def slope_sd_lagged(
     idx = np.asarray(idx, dtype=np.int64)
     if x.size < 3 or not sigma > 0:
         return float("nan")
-    dx = x - x.mean()
+    dx = x - x.sum() / x.size  # x.mean()
     sxx = float(dx @ dx)
     if sxx <= 0:
         return float("nan")
