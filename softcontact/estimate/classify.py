@@ -406,26 +406,40 @@ def _position_log_prior(phalanx: tuple[str, ...], lengths: bytes, nf: int) -> Fl
     return logw
 
 
+@functools.lru_cache(maxsize=64)
+def _phalanx_links(phalanx: tuple[str, ...]) -> dict[str, NDArray[np.int64]]:
+    """Link indices (0-based, read-only) of each phalanx the finger has, in
+    :data:`PHALANGES` order: the same for every contact of a finger, so computed once."""
+    phal = np.array(phalanx)
+    links = {p: np.flatnonzero(phal == p) for p in PHALANGES if np.any(phal == p)}
+    for on in links.values():
+        on.setflags(write=False)
+    return links
+
+
 def _phalanx_posterior(
-    lp: FloatArray, phal: NDArray[np.str_], present: list[str]
+    lp: FloatArray, links: dict[str, NDArray[np.int64]], present: list[str]
 ) -> dict[str, float]:
     """p(phalanx | K_c): the joint posterior summed over modes, links and fractions."""
     top = float(lp.max())
     per_phalanx = {
-        p: float(np.exp(lp[:, phal == p] - top).sum()) if p in present else 0.0 for p in PHALANGES
+        p: float(np.exp(lp[:, links[p]] - top).sum()) if p in present else 0.0 for p in PHALANGES
     }
     total = sum(per_phalanx.values())
     return {p: v / total for p, v in per_phalanx.items()}
 
 
 def _mode_ranges(
-    kc_grid: FloatArray, possible: NDArray[np.bool_], phal: NDArray[np.str_], present: list[str]
+    kc_grid: FloatArray,
+    possible: NDArray[np.bool_],
+    links: dict[str, NDArray[np.int64]],
+    present: list[str],
 ) -> list[tuple[str, float, float]]:
     """(phalanx, lo, hi) model K_c range of every mode on every phalanx, possible points."""
     # Every mode at once per phalanx; the impossible points masked out of min and max.
     per = []
     for p in present:
-        on = phal == p
+        on = links[p]
         vals, ok = kc_grid[:, on], possible[:, on]
         per.append(
             (
@@ -449,12 +463,14 @@ def _overlap(
     another phalanx's range within one total standard error ``k_sd`` of it (the fit's and
     the model's relative uncertainty together: a K_c measured precisely still rests on a
     model good to a few percent). ``kc_sd`` (the fit's alone) is kept for callers."""
-    names = np.array([r[0] for r in ranges])
+    codes = np.array([PHALANGES.index(r[0]) for r in ranges])
     lo_r = np.array([r[1] for r in ranges])
     hi_r = np.array([r[2] for r in ranges])
     # Every pair a < b at once: their common range, where it is not empty.
     lo, hi = np.maximum.outer(lo_r, lo_r), np.minimum.outer(hi_r, hi_r)
-    pairs = np.triu(names[:, None] != names[None, :], 1) & (lo < hi)
+    order = np.arange(codes.size)
+    upper = order[:, None] < order[None, :]
+    pairs = upper & (codes[:, None] != codes[None, :]) & (lo < hi)
     if np.any(pairs & (kc + k_sd >= lo) & (kc - k_sd <= hi)):
         return True
     return any(q != best_p and max(lo - kc, kc - hi, 0.0) <= k_sd for q, lo, hi in ranges)
@@ -570,12 +586,13 @@ def classify_kc(
     loglik = np.where(possible, -0.5 * z**2 - np.log(sd), -np.inf)
     lp = loglik + logw
     phal = np.array(model.phalanx)
-    present = [p for p in PHALANGES if np.any(phal == p) and possible[:, phal == p].any()]
-    probs = _phalanx_posterior(lp, phal, present)
+    links = _phalanx_links(tuple(model.phalanx))
+    present = [p for p, on in links.items() if possible[:, on].any()]
+    probs = _phalanx_posterior(lp, links, present)
     best_p = max(present, key=lambda p: probs[p])
     confidence = probs[best_p]
     k_sd = float(np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * kc_nmm_per_rad) ** 2))
-    ranges = _mode_ranges(kc_grid, possible, phal, present)
+    ranges = _mode_ranges(kc_grid, possible, links, present)
     overlap = _overlap(ranges, best_p, kc_nmm_per_rad, kc_sd_nmm_per_rad, k_sd)
     if overlap:
         profile = {p: float(np.exp(loglik[:, phal == p].max() - loglik.max())) for p in present}
@@ -584,7 +601,7 @@ def classify_kc(
     p_stick = float(mass[sticks].sum() / mass.sum())
     contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"
     order = _hypothesis_order(mass, sticks, contact_mode)
-    m, link_idx, fi, lo, hi = _locate(loglik, z, np.flatnonzero(phal == best_p), order, fr)
+    m, link_idx, fi, lo, hi = _locate(loglik, z, links[best_p], order, fr)
     dip_pos, p_a = _dip_share(lp, phal, fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
     return Classification(
         phalanx=best_p,
