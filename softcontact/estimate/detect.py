@@ -211,6 +211,11 @@ def _first_at_least(envelope: FloatArray, values: FloatArray) -> NDArray[np.int6
     return np.searchsorted(envelope, values, side="left").astype(np.int64)
 
 
+def _first_reaching(envelope: FloatArray, value: float) -> int:
+    """:func:`_first_at_least` of one value."""
+    return int(envelope.searchsorted(value, side="left"))
+
+
 #: Segment codes inside the estimator; :func:`estimate_finger` returns the labels.
 _REST, _PRESHAPING, _CONTACT = 0, 1, 2
 _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
@@ -488,8 +493,8 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
         tried.add(j)
         kk = int(k[j])
         tk, v, sp = env[kk], scan.fit.value[j], scan.fit.slope_pre[j]
-        lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
-        hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
+        lo_p = _first_reaching(env, tk + cfg.detect_persist_nmm)
+        hi_p = _first_reaching(env, tk + cfg.detect_persist_nmm + 0.5)
         if hi_p - lo_p < 5:
             hi_p = min(m, lo_p + 5)
         if lo_p >= m - 2:
@@ -497,7 +502,7 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
         dep = fm.thraw[kk] + (fm.tf[lo_p:hi_p] - v) / sp - fm.thf[lo_p:hi_p]
         if (
             median(dep) > cfg.detect_threshold_rad
-            and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
+            and np.count_nonzero(dep > 0.5 * cfg.detect_threshold_rad) / dep.size > 0.8
         ):
             yield kk
 
@@ -522,7 +527,7 @@ def _pre_contact(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> PreCo
     env, thraw, traw = fm.env, fm.thraw, fm.traw
     theta_c = float(thraw[kc_idx])
     tk = float(env[kc_idx])
-    pre_lo = max(int(_first_at_least(env, np.array([tk - ctx.settings.pre_window_nmm]))[0]), fm.r0)
+    pre_lo = max(_first_reaching(env, tk - ctx.settings.pre_window_nmm), fm.r0)
     pre = slice(pre_lo, kc_idx + 1)
     pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
     ta_c = float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else tk
@@ -546,7 +551,7 @@ def _measure_contact(
         pre = _pre_contact(ctx, fm, kc_idx)
     theta_c = float(thraw[kc_idx])
     tk = float(env[kc_idx])
-    post_hi = int(_first_at_least(env, np.array([tk + window_nmm]))[0])
+    post_hi = _first_reaching(env, tk + window_nmm)
     rise = float(env[min(post_hi, m - 1)] - tk)
     post = slice(kc_idx, min(post_hi + 1, m))
     base = ContactMeasurement(kc_idx, theta_c, pre.ta_c_nmm, rise, "too_short")
@@ -592,7 +597,7 @@ def _preshaping_gain(
         return 1.0, 0.0, ""
     slope, sd = pre_fit.slope, _slope_sd(ctx, fm, pre, pre_fit)
     if cfg.detect_pre_window_nmm > cfg.pre_window_nmm:
-        lo = int(_first_at_least(fm.env, np.array([tk - cfg.detect_pre_window_nmm]))[0])
+        lo = _first_reaching(fm.env, tk - cfg.detect_pre_window_nmm)
         longer = slice(max(lo, fm.r0), pre.stop)
         if longer.start < pre.start:
             fit = line_fit(thraw[longer], traw[longer], x0=float(thraw[pre.stop - 1]))
@@ -793,7 +798,8 @@ def _slope_sd(ctx: EstimatorContext, fm: ForwardMotion, sl: slice, fit: LineFit)
     known = slope_sd_lagged(
         fm.thraw[sl], fm.idx[sl], sigma=fm.noise_nmm, step_s=fm.step_s, tau_s=ctx.lag_s
     )
-    return float(np.nanmax([fit.slope_sd, known]))
+    finite = [v for v in (fit.slope_sd, known) if not math.isnan(v)]
+    return float(max(finite)) if finite else float("nan")
 
 
 def _refine(
@@ -812,10 +818,12 @@ def _refine(
     cp = ChangePoint(found, found, found)
     for _ in range(2):
         tk = env[cp.idx]
-        wlo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
-        whi = min(int(_first_at_least(env, np.array([tk + W_post]))[0]) + 1, m)
-        cand_lo = max(int(_first_at_least(env, np.array([tk - 0.75 * W_pre]))[0]), wlo + 5)
-        cand_hi = min(int(_first_at_least(env, np.array([tk + 0.5 * W_post]))[0]), whi - 5)
+        reach = env.searchsorted(tk + np.array([-W_pre, W_post, -0.75 * W_pre, 0.5 * W_post]))
+        at_lo, at_hi, at_cand_lo, at_cand_hi = reach.tolist()
+        wlo = max(at_lo, r0)
+        whi = min(at_hi + 1, m)
+        cand_lo = max(at_cand_lo, wlo + 5)
+        cand_hi = min(at_cand_hi, whi - 5)
         if cand_hi <= cand_lo:
             break
         kk = np.arange(cand_lo, cand_hi, dtype=np.int64) - wlo
