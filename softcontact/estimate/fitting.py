@@ -44,8 +44,9 @@ class HingeFit:
     slope_post: FloatArray
     rss: FloatArray
     n: IntArray
-    var_slope_pre: FloatArray  # with the residual variance of each fit
-    var_slope_post: FloatArray
+    #: With the residual variance of each fit; None when not asked for (``variances``).
+    var_slope_pre: FloatArray | None
+    var_slope_post: FloatArray | None
 
 
 @dataclass(frozen=True)
@@ -86,12 +87,18 @@ def hinge_scan(x: FloatArray, y: FloatArray, k: IntArray, lo: IntArray, hi: IntA
 
 
 def hinge_scans(
-    series: list[tuple[FloatArray, FloatArray]], k: IntArray, lo: IntArray, hi: IntArray
+    series: list[tuple[FloatArray, FloatArray]],
+    k: IntArray,
+    lo: IntArray | None = None,
+    hi: IntArray | None = None,
+    *,
+    variances: bool = True,
 ) -> list[HingeFit]:
     """:func:`hinge_scan` of several (x, y) series of one length at the same candidates,
     computed together: the same numbers, with one array operation for all series where
     :func:`hinge_scan` would take one each (a few hundred candidates cost more in calls
-    than in arithmetic)."""
+    than in arithmetic). ``lo`` and ``hi`` None: every candidate's window is the whole
+    series. ``variances=False`` leaves the slopes' variances out (None)."""
     xs = np.stack([np.asarray(x, dtype=float) for x, _ in series])
     ys = np.stack([np.asarray(y, dtype=float) for _, y in series])
     # Centre for numerical stability of the cumulative sums (each row's mean is the one of
@@ -99,20 +106,26 @@ def hinge_scans(
     x0 = xs.mean(axis=1) if xs.shape[1] else np.zeros(len(series))
     y0 = ys.mean(axis=1) if ys.shape[1] else np.zeros(len(series))
     xc = xs - x0[:, None]
-    yc = ys - y0[:, None]
-    C = _cumsums(xc, yc)
+    C = _cumsums(xc, ys - y0[:, None])
     k = np.asarray(k, dtype=np.int64)
-    lo = np.asarray(lo, dtype=np.int64)
-    hi = np.asarray(hi, dtype=np.int64)
-
     # pre: lo..k -> [lo, k+1); post: k+1..hi-1 -> [k+1, hi). Both parts at once:
     # (B, 2, 6, K) for B series.
     at_k = C[:, :, k + 1]
     S = np.empty((len(series), 2, 6, k.size))
-    np.subtract(at_k, C[:, :, lo], out=S[:, 0])
-    np.subtract(C[:, :, hi], at_k, out=S[:, 1])
-    xk = xc[:, k][:, None]
+    if lo is None and hi is None:
+        S[:, 0] = at_k  # the sums from sample 0 are the running sums themselves
+        np.subtract(C[:, :, -1:], at_k, out=S[:, 1])
+    else:
+        lo = np.zeros_like(k) if lo is None else np.asarray(lo, dtype=np.int64)
+        hi = np.full_like(k, xs.shape[1]) if hi is None else np.asarray(hi, dtype=np.int64)
+        np.subtract(at_k, C[:, :, lo], out=S[:, 0])
+        np.subtract(C[:, :, hi], at_k, out=S[:, 1])
+    return _hinge_solve(S, xc[:, k][:, None], y0, variances)
 
+
+def _hinge_solve(S: FloatArray, xk: FloatArray, y0: FloatArray, variances: bool) -> list[HingeFit]:
+    """The hinges of :func:`hinge_scans` from the (B, 2, 6, K) sums of 1, x, x², y, x·y, y²
+    over each candidate's two parts, x_k the (B, 1, K) breaks, y0 the series' centres."""
     # Sums of d = x − x_k, d², d·y over each part.
     n0, s1, s2, sy, sxy, syy = (S[:, :, j] for j in range(6))
     d1 = s1 - xk * n0
@@ -143,12 +156,13 @@ def hinge_scans(
     beta3 = (c13 * b1 + c23 * b2 + c33 * b3) * inv_det
     rss = (pyy + qyy) - (beta1 * b1 + beta2 * b2 + beta3 * b3)
     rss = np.where(good, np.maximum(rss, 0.0), np.inf)
-    dof = np.maximum(n - 3, 1)
-    s2 = np.where(good, rss / dof, np.inf)
-    # Var(β2 + β3) = σ² (inv22 + 2 inv23 + inv33); Var(β2) = σ² inv22.
-    with np.errstate(invalid="ignore"):
-        var_post = np.where(good, s2 * (c22 + 2.0 * c23 + c33) * inv_det, np.inf)
-        var_pre = np.where(good, s2 * c22 * inv_det, np.inf)
+    var_pre = var_post = [None] * S.shape[0]
+    if variances:
+        s2 = np.where(good, rss / np.maximum(n - 3, 1), np.inf)
+        # Var(β2 + β3) = σ² (inv22 + 2 inv23 + inv33); Var(β2) = σ² inv22.
+        with np.errstate(invalid="ignore"):
+            var_post = np.where(good, s2 * (c22 + 2.0 * c23 + c33) * inv_det, np.inf)
+            var_pre = np.where(good, s2 * c22 * inv_det, np.inf)
     slope_post = beta2 + beta3
     counts = n.astype(np.int64)
     return [
@@ -161,7 +175,7 @@ def hinge_scans(
             var_slope_pre=var_pre[b],
             var_slope_post=var_post[b],
         )
-        for b in range(len(series))
+        for b in range(S.shape[0])
     ]
 
 

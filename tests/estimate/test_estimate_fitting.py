@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from softcontact.estimate.classify import KcTable, classify_kc, model_kc_grid
-from softcontact.estimate.fitting import hinge_scan, line_fit, noise_sd, slope_sd_lagged
+from softcontact.estimate.fitting import (
+    hinge_scan,
+    hinge_scans,
+    line_fit,
+    noise_sd,
+    slope_sd_lagged,
+)
 from softcontact.model import FingerModel
 from tests.estimate.conftest import CFG, kc_closed_form
 
@@ -33,6 +39,24 @@ def test_hinge_scan_equals_lstsq():
         assert f.rss[j] == pytest.approx(res[0], rel=1e-7)
         assert f.var_slope_post[j] == pytest.approx(cov[1, 1] + 2 * cov[1, 2] + cov[2, 2], rel=1e-7)
         assert f.var_slope_pre[j] == pytest.approx(cov[1, 1], rel=1e-7)
+
+
+def test_hinge_scans_of_several_series_are_each_series_alone():
+    """Batched series, the whole-series window (no lo, hi) and the fits without variances
+    give each series' own hinge_scan, number for number."""
+    rng = np.random.default_rng(1)
+    x = np.sort(rng.uniform(0, 2, 300))
+    series = [(x, 3 * x + rng.normal(0, 0.1, x.size)), (rng.normal(0, 1, x.size), x)]
+    k = np.array([3, 40, 150, 296])
+    whole = hinge_scans(series, k)
+    lean = hinge_scans(series, k, variances=False)
+    for (sx, sy), f, g in zip(series, whole, lean, strict=True):
+        alone = hinge_scan(sx, sy, k, np.zeros_like(k), np.full_like(k, x.size))
+        for name in ("value", "slope_pre", "slope_post", "rss", "var_slope_pre"):
+            np.testing.assert_array_equal(getattr(f, name), getattr(alone, name))
+        for name in ("value", "slope_pre", "slope_post", "rss"):
+            np.testing.assert_array_equal(getattr(g, name), getattr(alone, name))
+        assert g.var_slope_pre is None and g.var_slope_post is None
 
 
 def test_hinge_scan_finds_the_break():
