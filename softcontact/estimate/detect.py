@@ -846,9 +846,7 @@ def _hinge_score(
 ) -> tuple[FloatArray, HingeFit]:
     """−2/n × the log-likelihood (up to a constant) of a stiffening hinge at each candidate
     ``kk``: the T_a(θ_a) hinge's and the θ_a(time in motion) hinge's log RSS, summed."""
-    lo_a = np.zeros(kk.shape, dtype=np.int64)
-    hi_a = np.full(kk.shape, n, dtype=np.int64)
-    plane, timed = hinge_scans([(th, ta), (t_move, th)], kk, lo_a, hi_a)
+    plane, timed = hinge_scans([(th, ta), (t_move, th)], kk, variances=False)
     # A contact slows the motion; a hinge where θ_a speeds up (a restart) tells nothing.
     t_rss = timed.rss
     finite = np.isfinite(t_rss)
@@ -893,7 +891,6 @@ def _classify_into(
         model_rel_uncertainty=cfg.model_rel_uncertainty,
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
-        grid=ctx.kc_table.at(ta_lookup),
         **_hypotheses(ctx, ta_lookup),
     )
     est.phalanx = cls.phalanx
@@ -941,7 +938,7 @@ def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:
             "friction_hypotheses": ctx.kc_table.at_friction(ta_nmm),
             "friction_prior": ctx.settings.friction_prior,
         }
-    return {"modes": ("sliding",)}
+    return {"modes": ("sliding",), "grid": ctx.kc_table.at(ta_nmm)}
 
 
 def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) -> dict[str, Any]:

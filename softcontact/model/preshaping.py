@@ -12,6 +12,8 @@ axis of length n.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -90,6 +92,17 @@ def _breakpoints(model: FingerModel) -> tuple[FloatArray, FloatArray]:
     return tb, actuator_angle(model, tb)
 
 
+@functools.lru_cache(maxsize=32)
+def _inverse_breakpoints(model: FingerModel) -> tuple[FloatArray, FloatArray, float]:
+    """The breakpoints of :func:`_breakpoints` and the final tangent stiffness: what
+    :func:`torque_from_actuator_angle` needs of the model, the same for every angle of a
+    finger (read-only; a model is immutable and hashed by identity)."""
+    tb, ab = _breakpoints(model)
+    tb.setflags(write=False)
+    ab.setflags(write=False)
+    return tb, ab, float(tangent_stiffness(model, tb[-1] + 1.0))
+
+
 def torque_from_actuator_angle(model: FingerModel, theta_a_rad: ArrayLike) -> FloatArray:
     """Inverse of :func:`actuator_angle`: T_a (N·mm) on the free curve for θ_a (rad).
 
@@ -99,9 +112,8 @@ def torque_from_actuator_angle(model: FingerModel, theta_a_rad: ArrayLike) -> Fl
     returns the lowest torque there.
     """
     th = np.asarray(theta_a_rad, dtype=float)
-    tb, ab = _breakpoints(model)
+    tb, ab, k_end = _inverse_breakpoints(model)
     # Extend beyond the last breakpoint with the final tangent stiffness.
-    k_end = float(tangent_stiffness(model, tb[-1] + 1.0))
     t_hi = tb[-1] + k_end * (max(float(np.max(th, initial=0.0)), float(ab[-1])) + 1.0 - ab[-1])
     tb = np.append(tb, t_hi)
     ab = np.append(ab, actuator_angle(model, t_hi))
