@@ -254,10 +254,14 @@ def model_friction_grid(
 def _interp_rows(table: FloatArray, ta_grid: FloatArray, ta_nmm: float) -> FloatArray:
     """Linear interpolation of (nt, ...) rows at T_a, clamped; non-finite entries nearest."""
     step = ta_grid[1] - ta_grid[0]
-    x = float(np.clip((ta_nmm - ta_grid[0]) / step, 0.0, ta_grid.size - 1.0))
+    x = min(max(float((ta_nmm - ta_grid[0]) / step), 0.0), ta_grid.size - 1.0)
     i = min(int(x), ta_grid.size - 2)
     w = x - i
     out = (1.0 - w) * table[i] + w * table[i + 1]
+    # A non-finite entry in either row makes its interpolated value non-finite (inf·0 is
+    # NaN), so rows whose blend is finite everywhere have none.
+    if np.isfinite(out).all():
+        return out
     bad = ~(np.isfinite(table[i]) & np.isfinite(table[i + 1]))
     if np.any(bad):
         out = np.where(bad, table[i + 1] if w >= 0.5 else table[i], out)
@@ -328,7 +332,7 @@ class KcTable:
         if self.kc_friction is None or self.sticks_friction is None:
             raise ModelError("this KcTable holds no friction grid (friction_coefficients)")
         step = self.ta_nmm[1] - self.ta_nmm[0]
-        i = int(np.clip(round((ta_nmm - self.ta_nmm[0]) / step), 0, self.ta_nmm.size - 1))
+        i = min(max(round(float((ta_nmm - self.ta_nmm[0]) / step)), 0), self.ta_nmm.size - 1)
         return _interp_rows(self.kc_friction, self.ta_nmm, ta_nmm), self.sticks_friction[i]
 
 
@@ -436,18 +440,15 @@ def _mode_ranges(
     present: list[str],
 ) -> list[tuple[str, float, float]]:
     """(phalanx, lo, hi) model K_c range of every mode on every phalanx, possible points."""
-    # Every mode at once per phalanx; the impossible points masked out of min and max.
-    per = []
-    for p in present:
-        on = links[p]
-        vals, ok = kc_grid[:, on], possible[:, on]
-        per.append(
-            (
-                np.where(ok, vals, np.inf).min(axis=(1, 2)),
-                np.where(ok, vals, -np.inf).max(axis=(1, 2)),
-                ok.any(axis=(1, 2)),
-            )
-        )
+    # Every mode and link at once, then per phalanx over its links; the impossible points
+    # masked out of min and max.
+    lo_l = np.where(possible, kc_grid, np.inf).min(axis=2)
+    hi_l = np.where(possible, kc_grid, -np.inf).max(axis=2)
+    has_l = possible.any(axis=2)
+    per = [
+        (lo_l[:, links[p]].min(axis=1), hi_l[:, links[p]].max(axis=1), has_l[:, links[p]].any(1))
+        for p in present
+    ]
     return [
         (p, float(lo[m]), float(hi[m]))
         for m in range(kc_grid.shape[0])
@@ -567,7 +568,9 @@ def classify_kc(
             raise ModelError(f"friction_prior needs {len(modes)} weights >= 0, got {w}")
         with np.errstate(divide="ignore"):
             log_mu = np.log(w / w.sum())[:, None, None]
-        logw = _log_prior(model, fr, ("sliding",), np.zeros_like(kc_grid[:1]), 0.0, math.inf)
+        # _log_prior of the frictionless mode alone: every point possible, mode weight 1.
+        lengths = np.asarray(model.link_length_mm, float).tobytes()
+        logw = _position_log_prior(tuple(model.phalanx), lengths, fr.size)[None]
         logw = np.where(np.isfinite(kc_grid), logw + log_mu, -np.inf)
     else:
         modes = tuple(modes)

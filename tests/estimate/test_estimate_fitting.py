@@ -101,6 +101,19 @@ def test_kc_table_matches_closed_form():
         assert got == pytest.approx(kc_closed_form(ta, link, table.fractions[fi]), rel=2e-3)
 
 
+def test_kc_table_blends_rows_and_takes_the_nearest_where_one_is_not_finite():
+    grid = np.array([0.0, 1.0, 2.0])
+    kc = np.array([[[1.0, 2.0]], [[3.0, np.inf]], [[5.0, 6.0]]])
+    table = KcTable(ta_nmm=grid, kc=kc, fractions=np.array([0.25, 0.75]))
+    np.testing.assert_array_equal(table.at(0.25)[0], [1.5, 2.0])  # inf 1/4 away: nearest
+    np.testing.assert_array_equal(table.at(0.75)[0], [2.5, np.inf])
+    np.testing.assert_array_equal(table.at(1.5)[0], [4.0, 6.0])
+    finite = KcTable(ta_nmm=grid, kc=np.nan_to_num(kc, posinf=4.0), fractions=table.fractions)
+    np.testing.assert_array_equal(finite.at(0.75)[0], [2.5, 3.5])
+    np.testing.assert_array_equal(finite.at(-3.0)[0], [1.0, 2.0])  # clamped to the grid
+    np.testing.assert_array_equal(finite.at(9.0)[0], [5.0, 6.0])
+
+
 @pytest.mark.parametrize(
     ("link", "frac", "ta", "phalanx"),
     [
