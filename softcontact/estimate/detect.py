@@ -317,7 +317,7 @@ def estimate_finger(
     dirn = np.asarray(direction, dtype=float)
     est = FingerEstimate()
     est.traces = _traces(ctx, ta_f, th_f, t.size)
-    if t.size < 10 or not all(np.all(np.isfinite(a)) for a in (t, cur, phi, ta_f, th_f)):
+    if t.size < 10 or not all(np.isfinite(a).all() for a in (t, cur, phi, ta_f, th_f)):
         est.status = "bad_input"
         est.message = "fewer than 10 samples or non-finite values"
         return est
@@ -407,8 +407,7 @@ def _forward_motion(
     idx = i0 + np.flatnonzero(forward)
     if idx.size < 30:
         return "too few samples of forward motion in the closing"
-    ta_lag, traw_lag = _lagged_torques(ctx, t, cur, ta_f, dirn)
-    noise = noise_sd(_raw_torque(ctx, cur[i0 : i_end + 1], dirn[i0 : i_end + 1]))
+    ta_lag, traw_lag, noise = _lagged_torques(ctx, t, cur, ta_f, dirn, i0, i_end)
     # The ingested T_a is filter(current)·gain − gain·i_f·sgn; on the forward samples the
     # motor turns forward, so the friction sign is +1 whatever the dead band said.
     flicker = ctx.gain_nmm_per_a * ctx.friction_current_a * (dirn[idx] - 1.0)
@@ -426,7 +425,7 @@ def _forward_motion(
         thf=thf,
         tt=tt,
         tf=tf,
-        traw=traw_lag[idx] + flicker,
+        traw=traw_lag[idx - i0] + flicker,
         t_move=t_move,
         env=np.maximum.accumulate(tf),
         r0=r0,
@@ -770,18 +769,26 @@ def _no_contact(
 
 
 def _lagged_torques(
-    ctx: EstimatorContext, t: FloatArray, cur: FloatArray, ta_f: FloatArray, dirn: FloatArray
-) -> tuple[FloatArray, FloatArray]:
+    ctx: EstimatorContext,
+    t: FloatArray,
+    cur: FloatArray,
+    ta_f: FloatArray,
+    dirn: FloatArray,
+    i0: int,
+    i_end: int,
+) -> tuple[FloatArray, FloatArray, float]:
     """Filtered and unfiltered T_a (N·mm), friction-compensated by direction, each passed
     through the finger's lag (:func:`softcontact.signal.dynamics.first_order_lag`): the
-    finger is on its quasi-static curve at the lagged torque."""
-    traw = _raw_torque(ctx, cur, dirn)
+    finger is on its quasi-static curve at the lagged torque. The unfiltered one from
+    sample ``i0`` on (the lag runs from the log's start), and the white-noise SD of the
+    unlagged one over the closing ``i0..i_end``."""
     if ctx.lag_s <= 0:
-        return ta_f, traw
-    return (
-        first_order_lag(ta_f, t, tau_s=ctx.lag_s),
-        first_order_lag(traw, t, tau_s=ctx.lag_s),
-    )
+        traw = _raw_torque(ctx, cur[i0 : i_end + 1], dirn[i0 : i_end + 1])
+        return ta_f, traw, noise_sd(traw)
+    traw = _raw_torque(ctx, cur, dirn)
+    noise = noise_sd(traw[i0 : i_end + 1])
+    lagged = first_order_lag(traw, t, tau_s=ctx.lag_s)[i0:]
+    return first_order_lag(ta_f, t, tau_s=ctx.lag_s), lagged, noise
 
 
 def _raw_torque(ctx: EstimatorContext, cur: FloatArray, dirn: FloatArray) -> FloatArray:
