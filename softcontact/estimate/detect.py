@@ -211,6 +211,11 @@ def _first_at_least(envelope: FloatArray, values: FloatArray) -> NDArray[np.int6
     return np.searchsorted(envelope, values, side="left").astype(np.int64)
 
 
+def _first_reaching(envelope: FloatArray, value: float) -> int:
+    """:func:`_first_at_least` of one value."""
+    return int(envelope.searchsorted(value, side="left"))
+
+
 #: Segment codes inside the estimator; :func:`estimate_finger` returns the labels.
 _REST, _PRESHAPING, _CONTACT = 0, 1, 2
 _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
@@ -312,7 +317,7 @@ def estimate_finger(
     dirn = np.asarray(direction, dtype=float)
     est = FingerEstimate()
     est.traces = _traces(ctx, ta_f, th_f, t.size)
-    if t.size < 10 or not all(np.all(np.isfinite(a)) for a in (t, cur, phi, ta_f, th_f)):
+    if t.size < 10 or not all(np.isfinite(a).all() for a in (t, cur, phi, ta_f, th_f)):
         est.status = "bad_input"
         est.message = "fewer than 10 samples or non-finite values"
         return est
@@ -402,8 +407,7 @@ def _forward_motion(
     idx = i0 + np.flatnonzero(forward)
     if idx.size < 30:
         return "too few samples of forward motion in the closing"
-    ta_lag, traw_lag = _lagged_torques(ctx, t, cur, ta_f, dirn)
-    noise = noise_sd(_raw_torque(ctx, cur[i0 : i_end + 1], dirn[i0 : i_end + 1]))
+    ta_lag, traw_lag, noise = _lagged_torques(ctx, t, cur, ta_f, dirn, i0, i_end)
     # The ingested T_a is filter(current)·gain − gain·i_f·sgn; on the forward samples the
     # motor turns forward, so the friction sign is +1 whatever the dead band said.
     flicker = ctx.gain_nmm_per_a * ctx.friction_current_a * (dirn[idx] - 1.0)
@@ -421,7 +425,7 @@ def _forward_motion(
         thf=thf,
         tt=tt,
         tf=tf,
-        traw=traw_lag[idx] + flicker,
+        traw=traw_lag[idx - i0] + flicker,
         t_move=t_move,
         env=np.maximum.accumulate(tf),
         r0=r0,
@@ -488,8 +492,8 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
         tried.add(j)
         kk = int(k[j])
         tk, v, sp = env[kk], scan.fit.value[j], scan.fit.slope_pre[j]
-        lo_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm]))[0])
-        hi_p = int(_first_at_least(env, np.array([tk + cfg.detect_persist_nmm + 0.5]))[0])
+        lo_p = _first_reaching(env, tk + cfg.detect_persist_nmm)
+        hi_p = _first_reaching(env, tk + cfg.detect_persist_nmm + 0.5)
         if hi_p - lo_p < 5:
             hi_p = min(m, lo_p + 5)
         if lo_p >= m - 2:
@@ -497,38 +501,68 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
         dep = fm.thraw[kk] + (fm.tf[lo_p:hi_p] - v) / sp - fm.thf[lo_p:hi_p]
         if (
             median(dep) > cfg.detect_threshold_rad
-            and np.mean(dep > 0.5 * cfg.detect_threshold_rad) > 0.8
+            and np.count_nonzero(dep > 0.5 * cfg.detect_threshold_rad) / dep.size > 0.8
         ):
             yield kk
 
 
-def _measure_contact(
-    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, window_nmm: float
-) -> ContactMeasurement:
-    """Step 4: K_c over ``window_nmm`` of torque rise after the refined instant,
-    self-calibrated by the preshaping slope before it (module docstring)."""
-    cfg = ctx.settings
-    env, thraw, traw, m = fm.env, fm.thraw, fm.traw, fm.thf.size
-    W_pre, W_post = cfg.pre_window_nmm, window_nmm
+@dataclass(frozen=True)
+class PreContact:
+    """Step 4's preshaping side at one refined instant, shared by every K_c window measured
+    from it: the samples before it (``pre_window_nmm``), their line, T_a at contact from it
+    and the gain correction (± SD, and a note when it is not applied)."""
+
+    kc_idx: int
+    pre: slice
+    fit: LineFit
+    ta_c_nmm: float
+    gain: float
+    gain_sd: float
+    note: str
+
+
+def _pre_contact(ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int) -> PreContact:
+    """The preshaping side of step 4 at ``kc_idx`` (:class:`PreContact`)."""
+    env, thraw, traw = fm.env, fm.thraw, fm.traw
     theta_c = float(thraw[kc_idx])
     tk = float(env[kc_idx])
-    post_hi = int(_first_at_least(env, np.array([tk + W_post]))[0])
-    rise = float(env[min(post_hi, m - 1)] - tk)
-    post = slice(kc_idx, min(post_hi + 1, m))
-    pre_lo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), fm.r0)
+    pre_lo = max(_first_reaching(env, tk - ctx.settings.pre_window_nmm), fm.r0)
     pre = slice(pre_lo, kc_idx + 1)
     pre_fit = line_fit(thraw[pre], traw[pre], x0=theta_c)
     ta_c = float(pre_fit.intercept) if math.isfinite(pre_fit.intercept) else tk
-    base = ContactMeasurement(kc_idx, theta_c, ta_c, rise, "too_short")
-    if post_hi >= m or rise < 0.95 * W_post:
+    g, g_sd, note = _preshaping_gain(ctx, fm, pre, pre_fit, tk)
+    return PreContact(kc_idx, pre, pre_fit, ta_c, g, g_sd, note)
+
+
+def _measure_contact(
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    kc_idx: int,
+    window_nmm: float,
+    pre: PreContact | None = None,
+) -> ContactMeasurement:
+    """Step 4: K_c over ``window_nmm`` of torque rise after the refined instant,
+    self-calibrated by the preshaping slope before it (module docstring); ``pre``: that
+    instant's :func:`_pre_contact` when already known."""
+    cfg = ctx.settings
+    env, thraw, traw, m = fm.env, fm.thraw, fm.traw, fm.thf.size
+    if pre is None or pre.kc_idx != kc_idx:
+        pre = _pre_contact(ctx, fm, kc_idx)
+    theta_c = float(thraw[kc_idx])
+    tk = float(env[kc_idx])
+    post_hi = _first_reaching(env, tk + window_nmm)
+    rise = float(env[min(post_hi, m - 1)] - tk)
+    post = slice(kc_idx, min(post_hi + 1, m))
+    base = ContactMeasurement(kc_idx, theta_c, pre.ta_c_nmm, rise, "too_short")
+    if post_hi >= m or rise < 0.95 * window_nmm:
         return base
     post_fit = line_fit(thraw[post], traw[post], x0=theta_c)
     k_meas, k_sd = post_fit.slope, _slope_sd(ctx, fm, post, post_fit)
     if cfg.kc_fit in ("tangent", "hinge"):
-        win = slice(pre.start, post.stop)
+        win = slice(pre.pre.start, post.stop)
         kink = kink_fit(thraw[win], traw[win], x0=theta_c, curved=cfg.kc_fit == "tangent")
         k_meas, k_sd = kink.slope_post, kink.slope_post_sd
-    g, g_sd, note = _preshaping_gain(ctx, fm, pre, pre_fit, tk)
+    g, g_sd = pre.gain, pre.gain_sd
     kc = k_meas / g
     kc_sd = math.hypot(k_sd / g, k_meas * g_sd / g**2)
     # A stiffening that does not hold up over the K_c window is noise, not contact.
@@ -539,7 +573,7 @@ def _measure_contact(
         kc_nmm_per_rad=kc,
         kc_sd_nmm_per_rad=kc_sd,
         gain=g,
-        note=note,
+        note=pre.note,
     )
 
 
@@ -562,7 +596,7 @@ def _preshaping_gain(
         return 1.0, 0.0, ""
     slope, sd = pre_fit.slope, _slope_sd(ctx, fm, pre, pre_fit)
     if cfg.detect_pre_window_nmm > cfg.pre_window_nmm:
-        lo = int(_first_at_least(fm.env, np.array([tk - cfg.detect_pre_window_nmm]))[0])
+        lo = _first_reaching(fm.env, tk - cfg.detect_pre_window_nmm)
         longer = slice(max(lo, fm.r0), pre.stop)
         if longer.start < pre.start:
             fit = line_fit(thraw[longer], traw[longer], x0=float(thraw[pre.stop - 1]))
@@ -601,11 +635,12 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     """
     cfg = ctx.settings
     base = _Window(cfg.kc_window_nmm)
-    meas, window = _measure_at(ctx, fm, cp.idx, base), base
+    pre = _pre_contact(ctx, fm, cp.idx)  # the same for both windows at the instant
+    meas, window = _measure_at(ctx, fm, cp.idx, base, pre), base
     if meas.outcome == "ok":
         longer = _longer_window(cfg, meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad)
         if longer is not None:
-            other = _measure_at(ctx, fm, cp.idx, longer)
+            other = _measure_at(ctx, fm, cp.idx, longer, pre)
             if _agrees(meas, other, longer):
                 meas, window = other, longer
     if meas.outcome != "ok" or cp.hi <= cp.lo:
@@ -639,11 +674,15 @@ def _longer_window(cfg: EstimateConfig, soft: bool) -> _Window | None:
 
 
 def _measure_at(
-    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, w: _Window
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    kc_idx: int,
+    w: _Window,
+    pre: PreContact | None = None,
 ) -> ContactMeasurement:
     """:func:`_measure_contact` over window ``w``, brought back to the ``kc_window_nmm``
     secant by the window's excess."""
-    m = _measure_contact(ctx, fm, kc_idx, w.nmm)
+    m = _measure_contact(ctx, fm, kc_idx, w.nmm, pre)
     if m.outcome != "ok" or (w.excess == 1.0 and w.excess_sd == 0.0):
         return m
     kc = m.kc_nmm_per_rad / w.excess
@@ -730,18 +769,26 @@ def _no_contact(
 
 
 def _lagged_torques(
-    ctx: EstimatorContext, t: FloatArray, cur: FloatArray, ta_f: FloatArray, dirn: FloatArray
-) -> tuple[FloatArray, FloatArray]:
+    ctx: EstimatorContext,
+    t: FloatArray,
+    cur: FloatArray,
+    ta_f: FloatArray,
+    dirn: FloatArray,
+    i0: int,
+    i_end: int,
+) -> tuple[FloatArray, FloatArray, float]:
     """Filtered and unfiltered T_a (N·mm), friction-compensated by direction, each passed
     through the finger's lag (:func:`softcontact.signal.dynamics.first_order_lag`): the
-    finger is on its quasi-static curve at the lagged torque."""
-    traw = _raw_torque(ctx, cur, dirn)
+    finger is on its quasi-static curve at the lagged torque. The unfiltered one from
+    sample ``i0`` on (the lag runs from the log's start), and the white-noise SD of the
+    unlagged one over the closing ``i0..i_end``."""
     if ctx.lag_s <= 0:
-        return ta_f, traw
-    return (
-        first_order_lag(ta_f, t, tau_s=ctx.lag_s),
-        first_order_lag(traw, t, tau_s=ctx.lag_s),
-    )
+        traw = _raw_torque(ctx, cur[i0 : i_end + 1], dirn[i0 : i_end + 1])
+        return ta_f, traw, noise_sd(traw)
+    traw = _raw_torque(ctx, cur, dirn)
+    noise = noise_sd(traw[i0 : i_end + 1])
+    lagged = first_order_lag(traw, t, tau_s=ctx.lag_s)[i0:]
+    return first_order_lag(ta_f, t, tau_s=ctx.lag_s), lagged, noise
 
 
 def _raw_torque(ctx: EstimatorContext, cur: FloatArray, dirn: FloatArray) -> FloatArray:
@@ -758,7 +805,8 @@ def _slope_sd(ctx: EstimatorContext, fm: ForwardMotion, sl: slice, fit: LineFit)
     known = slope_sd_lagged(
         fm.thraw[sl], fm.idx[sl], sigma=fm.noise_nmm, step_s=fm.step_s, tau_s=ctx.lag_s
     )
-    return float(np.nanmax([fit.slope_sd, known]))
+    finite = [v for v in (fit.slope_sd, known) if not math.isnan(v)]
+    return float(max(finite)) if finite else float("nan")
 
 
 def _refine(
@@ -777,10 +825,12 @@ def _refine(
     cp = ChangePoint(found, found, found)
     for _ in range(2):
         tk = env[cp.idx]
-        wlo = max(int(_first_at_least(env, np.array([tk - W_pre]))[0]), r0)
-        whi = min(int(_first_at_least(env, np.array([tk + W_post]))[0]) + 1, m)
-        cand_lo = max(int(_first_at_least(env, np.array([tk - 0.75 * W_pre]))[0]), wlo + 5)
-        cand_hi = min(int(_first_at_least(env, np.array([tk + 0.5 * W_post]))[0]), whi - 5)
+        reach = env.searchsorted(tk + np.array([-W_pre, W_post, -0.75 * W_pre, 0.5 * W_post]))
+        at_lo, at_hi, at_cand_lo, at_cand_hi = reach.tolist()
+        wlo = max(at_lo, r0)
+        whi = min(at_hi + 1, m)
+        cand_lo = max(at_cand_lo, wlo + 5)
+        cand_hi = min(at_cand_hi, whi - 5)
         if cand_hi <= cand_lo:
             break
         kk = np.arange(cand_lo, cand_hi, dtype=np.int64) - wlo
@@ -803,9 +853,7 @@ def _hinge_score(
 ) -> tuple[FloatArray, HingeFit]:
     """−2/n × the log-likelihood (up to a constant) of a stiffening hinge at each candidate
     ``kk``: the T_a(θ_a) hinge's and the θ_a(time in motion) hinge's log RSS, summed."""
-    lo_a = np.zeros(kk.shape, dtype=np.int64)
-    hi_a = np.full(kk.shape, n, dtype=np.int64)
-    plane, timed = hinge_scans([(th, ta), (t_move, th)], kk, lo_a, hi_a)
+    plane, timed = hinge_scans([(th, ta), (t_move, th)], kk, variances=False)
     # A contact slows the motion; a hinge where θ_a speeds up (a restart) tells nothing.
     t_rss = timed.rss
     finite = np.isfinite(t_rss)
@@ -851,7 +899,6 @@ def _classify_into(
         kc_error_dof=cfg.kc_error_dof,
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
-        grid=ctx.kc_table.at(ta_lookup),
         **_hypotheses(ctx, ta_lookup),
     )
     est.phalanx = cls.phalanx
@@ -899,7 +946,7 @@ def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:
             "friction_hypotheses": ctx.kc_table.at_friction(ta_nmm),
             "friction_prior": ctx.settings.friction_prior,
         }
-    return {"modes": ("sliding",)}
+    return {"modes": ("sliding",), "grid": ctx.kc_table.at(ta_nmm)}
 
 
 def _traces(ctx: EstimatorContext, ta: FloatArray, theta: FloatArray, n: int) -> dict[str, Any]:

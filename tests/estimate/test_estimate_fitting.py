@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from softcontact.estimate.classify import KcTable, classify_kc, model_kc_grid
-from softcontact.estimate.fitting import hinge_scan, line_fit, noise_sd, slope_sd_lagged
+from softcontact.estimate.fitting import (
+    hinge_scan,
+    hinge_scans,
+    line_fit,
+    noise_sd,
+    slope_sd_lagged,
+)
 from softcontact.model import FingerModel
 from tests.estimate.conftest import CFG, kc_closed_form
 
@@ -33,6 +39,24 @@ def test_hinge_scan_equals_lstsq():
         assert f.rss[j] == pytest.approx(res[0], rel=1e-7)
         assert f.var_slope_post[j] == pytest.approx(cov[1, 1] + 2 * cov[1, 2] + cov[2, 2], rel=1e-7)
         assert f.var_slope_pre[j] == pytest.approx(cov[1, 1], rel=1e-7)
+
+
+def test_hinge_scans_of_several_series_are_each_series_alone():
+    """Batched series, the whole-series window (no lo, hi) and the fits without variances
+    give each series' own hinge_scan, number for number."""
+    rng = np.random.default_rng(1)
+    x = np.sort(rng.uniform(0, 2, 300))
+    series = [(x, 3 * x + rng.normal(0, 0.1, x.size)), (rng.normal(0, 1, x.size), x)]
+    k = np.array([3, 40, 150, 296])
+    whole = hinge_scans(series, k)
+    lean = hinge_scans(series, k, variances=False)
+    for (sx, sy), f, g in zip(series, whole, lean, strict=True):
+        alone = hinge_scan(sx, sy, k, np.zeros_like(k), np.full_like(k, x.size))
+        for name in ("value", "slope_pre", "slope_post", "rss", "var_slope_pre"):
+            np.testing.assert_array_equal(getattr(f, name), getattr(alone, name))
+        for name in ("value", "slope_pre", "slope_post", "rss"):
+            np.testing.assert_array_equal(getattr(g, name), getattr(alone, name))
+        assert g.var_slope_pre is None and g.var_slope_post is None
 
 
 def test_hinge_scan_finds_the_break():
@@ -75,6 +99,19 @@ def test_kc_table_matches_closed_form():
         fi = int(np.argmin(np.abs(table.fractions - frac)))
         got = table.at(ta)[link - 1, fi]
         assert got == pytest.approx(kc_closed_form(ta, link, table.fractions[fi]), rel=2e-3)
+
+
+def test_kc_table_blends_rows_and_takes_the_nearest_where_one_is_not_finite():
+    grid = np.array([0.0, 1.0, 2.0])
+    kc = np.array([[[1.0, 2.0]], [[3.0, np.inf]], [[5.0, 6.0]]])
+    table = KcTable(ta_nmm=grid, kc=kc, fractions=np.array([0.25, 0.75]))
+    np.testing.assert_array_equal(table.at(0.25)[0], [1.5, 2.0])  # inf 1/4 away: nearest
+    np.testing.assert_array_equal(table.at(0.75)[0], [2.5, np.inf])
+    np.testing.assert_array_equal(table.at(1.5)[0], [4.0, 6.0])
+    finite = KcTable(ta_nmm=grid, kc=np.nan_to_num(kc, posinf=4.0), fractions=table.fractions)
+    np.testing.assert_array_equal(finite.at(0.75)[0], [2.5, 3.5])
+    np.testing.assert_array_equal(finite.at(-3.0)[0], [1.0, 2.0])  # clamped to the grid
+    np.testing.assert_array_equal(finite.at(9.0)[0], [5.0, 6.0])
 
 
 @pytest.mark.parametrize(
