@@ -138,7 +138,8 @@ def velocity(x: np.ndarray, *, t_s: np.ndarray) -> np.ndarray:
     # ends: np.gradient's non-uniform formula costs several times more on long logs and
     # the signal is already low-passed.
     out = np.empty_like(x)
-    out[1:-1] = (x[2:] - x[:-2]) / (t[2:] - t[:-2])
+    inner = np.subtract(x[2:], x[:-2], out=out[1:-1])  # in place: one temporary fewer
+    np.divide(inner, t[2:] - t[:-2], out=inner)
     out[0] = (x[1] - x[0]) / (t[1] - t[0])
     out[-1] = (x[-1] - x[-2]) / (t[-1] - t[-2])
     return out
@@ -168,19 +169,25 @@ def motion_direction(
     n = len(v)
     hi = float(rest_velocity_rad_s)
     lo = hi * float(release_fraction)
-    code = np.full(n, 2, dtype=np.int8)  # 2 = keep the previous state
-    code[v > hi] = 1
-    code[v < -hi] = -1
-    code[np.abs(v) <= lo] = 0
+    closing, opening = v > hi, v < -hi
+    rest = v <= lo
+    rest &= v >= -lo  # |v| <= lo without a float temporary (NaN: neither)
+    code = closing.view(np.int8) - opening.view(np.int8)
+    code[rest] = 0
     if n == 0:
         return code
-    if code[0] == 2:
-        code[0] = 0
-    idx = np.where(code != 2, np.arange(n), 0)
+    decided = closing | opening
+    decided |= rest
+    decided[0] = True  # the log starts at rest (code 0 unless it starts moving)
+    # The state of each sample: the code of the last decided sample at or before it.
+    idx = np.arange(n, dtype=np.int32 if n < 2**31 else np.int64)
+    idx *= decided
     np.maximum.accumulate(idx, out=idx)
-    out = code[idx]
+    out = code.take(idx)
     # A kept state must agree with the sign of the velocity (a jump across the dead band).
-    flip = (code == 2) & (out.astype(np.float64) * v < 0)
+    flip = (out > 0) & (v < 0)
+    flip |= (out < 0) & (v > 0)
+    flip &= ~decided
     out[flip] = 0
     return out
 
@@ -245,7 +252,10 @@ def actuation_torque_nmm(
     if i_open is None:
         i_open = friction_current_a
     if i_open == friction_current_a:
-        return gain * (i - friction_current_a * d)
+        # gain·(i − i_f·d), computed in one new array (d is ours only if it was converted).
+        out = np.multiply(d, friction_current_a, out=None if d is direction else d)
+        np.subtract(i, out, out=out)
+        return np.multiply(out, gain, out=out)
     return gain * (i - np.where(d > 0, friction_current_a, i_open) * d)
 
 
@@ -279,9 +289,9 @@ def rest_motor_position(
     if len(phi) == 0:
         raise InputError("no samples: the rest position is undefined")
     end = int(np.searchsorted(t, t[0] + rest_window_s, side="right"))
-    moving = np.flatnonzero(np.asarray(direction) != 0)
-    if len(moving):
-        end = min(end, int(moving[0]))
+    moving = np.asarray(direction)[:end] != 0  # only the window: motion after it is moot
+    if moving.any():
+        end = int(np.argmax(moving))
     return float(np.mean(phi[: max(end, 1)]))
 
 
@@ -303,6 +313,7 @@ def actuation_arrays(
     cfg: PipelineConfig,
     *,
     rest_motor_position_rad: float | None = None,
+    median_step_s: float | None = None,
 ) -> dict[str, np.ndarray]:
     """The derived SAMPLES columns of one finger's log.
 
@@ -315,6 +326,9 @@ def actuation_arrays(
     rest_motor_position_rad : float or None
         φ_rest when it is known from elsewhere (a stream whose initial rest has scrolled
         out of the samples given); None: from the initial rest of these samples.
+    median_step_s : float or None
+        The median interval of ``t_s`` (s) when the caller has it (validation computes
+        it); None: computed here.
 
     Returns
     -------
@@ -340,11 +354,13 @@ def actuation_arrays(
         if not finite.all():
             raise InputError(f"sample {int(np.argmin(finite))}: {name} is not finite")
     steps = np.diff(t)
-    if not (steps > 0).all():
+    lo, hi = float(steps.min()), float(steps.max())
+    if not lo > 0:
         raise InputError(f"sample {int(np.argmin(steps > 0)) + 1}: time does not increase")
-    dt = float(np.median(steps))
-    uniform = float(np.max(np.abs(steps - dt))) <= UNIFORM_TOLERANCE * dt
+    dt = float(np.median(steps)) if median_step_s is None else float(median_step_s)
     del steps
+    # max |step − dt| from the extreme steps (no temporary the size of the log).
+    uniform = max(hi - dt, dt - lo) <= UNIFORM_TOLERANCE * dt
     ing, act = cfg.ingest, cfg.actuator
     r1 = cfg.finger.joints[0].moment_arm_mm
     geo = {"gear_ratio": act.gear_ratio, "r1_mm": r1, "spool_radius_mm": act.spool_radius_mm}
