@@ -19,7 +19,9 @@ and the filtered actuation torque T_a and actuator angle θ_a. The steps:
    falling behind it, exceeds ``detect_threshold_rad`` once T_a has risen
    ``detect_persist_nmm`` further — persistently, beyond what noise explains. Detection
    compares stiffness over ``detect_window_nmm`` after each candidate and takes the
-   strongest candidate of each passing run.
+   strongest candidate of each passing run. Where none holds up and the model's joints
+   break away at different torques, a second look on θ_a straightened by the model's free
+   curve finds a contact right at the last breakaway (:func:`_straightened`).
 3. **Refinement** backwards to where the departure starts: a change-point search in a
    fixed window around the first detection, minimising the profile likelihood of two
    continuous hinges fitted at once — T_a on θ_a (the stiffness jump, seen in any drive) and
@@ -219,6 +221,12 @@ def _first_reaching(envelope: FloatArray, value: float) -> int:
 #: Segment codes inside the estimator; :func:`estimate_finger` returns the labels.
 _REST, _PRESHAPING, _CONTACT = 0, 1, 2
 _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
+#: How far past the last breakaway (θ_a, rad) the scan starts: the corner the breakaway
+#: leaves in θ_a(T_a), rounded by the filter and the lag, is behind it.
+_BREAK_MARGIN_RAD = 0.03
+#: How far the straightened preshaping slope may be off the model's (a fraction) for a
+#: contact at the breakaway to count (:func:`_early_contact`).
+_STRAIGHT_GAIN_TOL = 0.2
 
 
 def _labelled_segments(fn: Callable[..., FingerEstimate]) -> Callable[..., FingerEstimate]:
@@ -340,20 +348,97 @@ def estimate_finger(
         est.status, est.message = "too_short", scan
         return est
     rejected: list[str] = []
+    meas = _first_contact(ctx, fm, scan, rejected)
+    early = meas is None and (meas := _early_contact(ctx, fm, rejected)) is not None
+    if meas is None:
+        _no_contact(est, ctx, fm, scan, rejected)
+        return est
+    _fill_contact(est, ctx, fm, meas)
+    if early:
+        _flag_early(est, ctx)
+    return est
+
+
+def _first_contact(
+    ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan, rejected: list[str]
+) -> ContactMeasurement | None:
+    """Steps 2b-4: the first confirmed detection whose K_c holds up, refined and measured;
+    the ones that did not hold up are appended to ``rejected``."""
+    cfg = ctx.settings
     for found in _confirmed(ctx, fm, scan):
-        cfg = ctx.settings
         cp = _refine(
             found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
             cfg.pre_window_nmm, cfg.kc_window_nmm,
         )  # fmt: skip
         meas = _measured_kc(ctx, fm, cp)
-        if meas.outcome == "rejected":
-            rejected.append(f"t = {fm.tt[cp.idx]:.3f} s (K_c {meas.kc_nmm_per_rad:.2f})")
-            continue
-        _fill_contact(est, ctx, fm, meas)
-        return est
-    _no_contact(est, ctx, fm, scan, rejected)
-    return est
+        if meas.outcome != "rejected":
+            return meas
+        rejected.append(f"t = {fm.tt[cp.idx]:.3f} s (K_c {meas.kc_nmm_per_rad:.2f})")
+    return None
+
+
+def _straightened(ctx: EstimatorContext, fm: ForwardMotion) -> ForwardMotion | None:
+    """Step 2's second look, for a contact right after the last joint leaves its stop.
+
+    The scan starts ``_BREAK_MARGIN_RAD`` past that breakaway, so a contact within it has
+    no preshaping side and its jump goes unseen; before the breakaway the free curve is
+    stiffer (a joint still held), so a window reaching back across it sees no jump either.
+    Where the model's joints break away at different torques, θ_a is straightened by the
+    model's own free curve: each sample moves by θ_line(T_a) − θ_free(T_a), the all-free
+    line extended below the breakaway minus the free curve (filtered T_a: no noise in the
+    regressor; zero from the breakaway on), and the scan starts past the first breakaway.
+    The free path is then one straight line and a contact anywhere on it a kink. ``None``
+    where the joints break away together (nothing to straighten).
+    """
+    fta, fth = ctx.free_ta_nmm, ctx.free_theta_rad
+    if fta.size <= 3:  # 0, one common breakaway, the 100 N·mm end
+        return None
+    tb, th_b = ctx.ta_break_nmm, ctx.theta_break_rad
+    below = np.minimum(fm.tf, tb)
+    shift = th_b + (below - tb) / ctx.kt_nmm_per_rad - np.interp(below, fta, fth)
+    r0 = int(np.searchsorted(np.maximum.accumulate(fm.thf), fth[1] + _BREAK_MARGIN_RAD))
+    if r0 >= fm.r0:
+        return None
+    return replace(fm, thraw=fm.thraw + shift, thf=fm.thf + shift, r0=r0)
+
+
+def _early_contact(
+    ctx: EstimatorContext, fm: ForwardMotion, rejected: list[str]
+) -> ContactMeasurement | None:
+    """Steps 2-4 on the straightened closing (:func:`_straightened`), for the contacts the
+    first scan could not test: those whose preshaping side it cut short at its start (within
+    ``detect_pre_window_nmm`` of it). Later ones the first scan saw with its full windows.
+    The straightening must hold: the preshaping side it makes has the model's slope."""
+    early = _straightened(ctx, fm)
+    if early is None or isinstance(scan := _stiffness_scan(ctx, early), str):
+        return None
+    meas = _first_contact(ctx, early, scan, rejected)
+    limit = _first_reaching(fm.env, fm.env[fm.r0] + ctx.settings.detect_pre_window_nmm)
+    if meas is None or meas.kc_idx >= limit:
+        return None
+    # Straightened by the right free curve, the preshaping side has the model's stiffness
+    # (a calibrated finger's gain correction is within a few per cent); a lag's transient at
+    # the start of the closing, or breakpoints elsewhere than the model's, bend it.
+    pre = _pre_contact(ctx, early, meas.kc_idx).fit.slope / ctx.kt_nmm_per_rad
+    if not abs(pre - 1.0) <= _STRAIGHT_GAIN_TOL:
+        return None
+    # The encoder's own θ_a at the instant, not the straightened one.
+    return replace(meas, theta_c_rad=float(fm.thraw[meas.kc_idx]))
+
+
+def _flag_early(est: FingerEstimate, ctx: EstimatorContext) -> None:
+    """A contact found only on the straightened θ_a: say so, and make a contact the fit
+    places before the last breakaway ``ambiguous`` (the K_c tables assume every joint
+    turning; there one is still held)."""
+    note = "found with the model's breakpoints taken out of θ_a (contact at the breakaway)"
+    est.message = f"{est.message}; {note}" if est.message else note
+    theta_c = est.theta_a_contact_rad
+    if (
+        est.status == "ok"
+        and theta_c is not None
+        and theta_c < ctx.theta_break_rad - _BREAK_MARGIN_RAD
+    ):
+        est.status = "ambiguous"
 
 
 def _closing_span(
@@ -418,7 +503,7 @@ def _forward_motion(
     dt = np.diff(tt)
     step = median(dt) if dt.size else 0.0
     t_move = np.concatenate([[0.0], np.cumsum(np.minimum(dt, 1.5 * step))])
-    r0 = int(np.searchsorted(np.maximum.accumulate(thf), ctx.theta_break_rad + 0.03))
+    r0 = int(np.searchsorted(np.maximum.accumulate(thf), ctx.theta_break_rad + _BREAK_MARGIN_RAD))
     return ForwardMotion(
         idx=idx,
         thraw=th_raw_all[idx],

@@ -1,0 +1,84 @@
+"""A contact just after the last joint leaves its stop, on the independent contact engine.
+
+When a real finger's joints break away at different torques, an object can be met a few
+hundredths of a N·mm after the last breakaway. The estimator's scan starts past that
+breakaway, so such a contact had no preshaping side and went unseen; before it the free
+curve is stiffer (a joint still held), so no window reaching back across it sees a jump.
+These closings come from the engine (not our simulator), are estimated with the engine's
+true finger through the real ingest and estimate stages, and are judged by the engine's
+first contact. Free closings of the same finger must stay free.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from softcontact.config import load_pipeline
+from softcontact.estimate.commands import run_estimate
+from softcontact.ingest.commands import run_ingest
+from softcontact.progress import NULL
+from tests.engine.contact_engine import (
+    ClosingSpec,
+    Effects,
+    Finger,
+    simulate_closing,
+    true_pipeline_text,
+)
+
+#: Preload factors per joint (1 for the joints without one): the three elastic joints break
+#: away at 11.4, 12.5 and 13.4 N·mm, as in a real finger 10 % off its datasheet.
+PRELOAD_SCALE = (1.04, 1.0, 1.0, 1.0, 1.12, 1.0, 0.95)
+CASES = [  # (drive, link, fraction, radius mm)
+    ("ramp", 7, 0.8, 14.0),
+    ("servo", 5, 0.3, 5.0),
+    ("ramp", 1, 0.4, 24.0),
+    ("servo", 7, 0.3, 9.0),
+]
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    """The engine's closings of one finger with staggered breakaways, the true pipeline,
+    ingested and estimated; (contacts, truth, last breakaway T_a)."""
+    out = tmp_path_factory.mktemp("breakaway")
+    cfg = load_pipeline()
+    nominal = Finger.from_pipeline(cfg)
+    f = replace(nominal, th0=nominal.th0 * np.array(PRELOAD_SCALE))
+    breakaway = np.where(f.elastic, f.k * f.th0 / f.X, 0.0)
+    tb = float(breakaway.max())
+    assert np.sort(breakaway[f.elastic])[-2] < tb - 0.5  # staggered, as the test needs
+    logs = out / "logs"
+    logs.mkdir()
+    specs = [
+        ClosingSpec(f"c{k}", d, link, fr, tb + 0.05, r, seed=100 + k)
+        for k, (d, link, fr, r) in enumerate(CASES)
+    ] + [ClosingSpec(f"free_{d}", d, seed=200 + k) for k, d in enumerate(("ramp", "servo"))]
+    rows = [simulate_closing(s, f, Effects(), logs) for s in specs]
+    (out / "true.toml").write_text(true_pipeline_text(cfg, nominal, f, 0.0))
+    true = load_pipeline(out / "true.toml")
+    assert run_ingest([logs], true, out / "ing", force=True, progress=NULL).exit_code == 0
+    assert run_estimate(out / "ing", true, out / "est", force=True).exit_code == 0
+    contacts = pd.read_parquet(out / "est" / "contacts.parquet").set_index("log_id")
+    return contacts, pd.DataFrame(rows).set_index("log_id"), tb
+
+
+@pytest.mark.parametrize("log_id", [f"c{k}" for k in range(len(CASES))])
+def test_a_contact_at_the_last_breakaway_is_found_at_its_instant(corpus, log_id):
+    contacts, truth, tb = corpus
+    row, true = contacts.loc[log_id], truth.loc[log_id]
+    assert true["ta_contact_nmm"] == pytest.approx(tb + 0.05, abs=0.1)  # where it was placed
+    assert row["contact_detected"], row["message"]
+    assert abs(row["t_contact_s"] - true["t_contact_s"]) < 0.05
+    phalanx = {1: "MCP", 5: "PIP", 7: "DIP"}[int(true["link"])]
+    # Right, or not confident: never a confident wrong call.
+    assert row["phalanx"] == phalanx or row["status"] != "ok", row.to_dict()
+
+
+@pytest.mark.parametrize("log_id", ["free_ramp", "free_servo"])
+def test_a_free_closing_of_that_finger_stays_free(corpus, log_id):
+    contacts, _, _ = corpus
+    assert not contacts.loc[log_id, "contact_detected"], contacts.loc[log_id, "message"]
