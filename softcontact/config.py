@@ -252,6 +252,13 @@ class EstimateConfig:
     min_confidence: float = 0.8
     #: Relative model uncertainty on K_c added in quadrature to the fit's uncertainty.
     model_rel_uncertainty: float = 0.04
+    #: The finger keeps stiffening after first contact (docs/model.md §7): a secant over a
+    #: window of W N·mm reads 1 + a·W times the first-contact K_c of the model's tables, a
+    #: per N·mm of T_a, one value per phalanx of ``PHALANGES`` (MCP, PIP, DIP). Measured on
+    #: the quasi-static contact path (§6) and on an independent contact engine alike.
+    kc_stiffening_per_nmm: tuple[float, ...] = (0.0, 0.025, 0.065)
+    #: ... and the SD of a (object radius and position), per phalanx, per N·mm.
+    kc_stiffening_sd_per_nmm: tuple[float, ...] = (0.005, 0.015, 0.016)
     #: Degrees of freedom ν of the Student-t likelihood of a measured K_c about a hypothesis
     #: (docs/model.md §7): the SD is itself estimated from a few independent samples and the
     #: model's errors are not Gaussian, so a K_c a few SDs from a hypothesis does not rule it
@@ -463,6 +470,8 @@ RANGES: dict[str, Range] = {
     "estimate.pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.min_confidence": Range(0.0, 1.0),
     "estimate.model_rel_uncertainty": Range(0.0, 10.0),
+    "estimate.kc_stiffening_per_nmm": Range(-0.2, 1.0),
+    "estimate.kc_stiffening_sd_per_nmm": Range(0.0, 1.0),
     "estimate.kc_error_dof": Range(1.0, 1e6),
     "estimate.dip_ab_boundary": Range(0.0, 1.0),
     "estimate.min_dip_confidence": Range(0.0, 1.0),
@@ -782,6 +791,14 @@ def _finish_checks(cfg: PipelineConfig, joints: tuple[JointConfig, ...], source:
             source=source,
             key="estimate.friction_prior",
         )
+    for key in ("kc_stiffening_per_nmm", "kc_stiffening_sd_per_nmm"):
+        if len(getattr(e, key)) != len(PHALANGES):
+            raise ConfigError(
+                f"needs one value per phalanx ({', '.join(PHALANGES)}); "
+                f"got {list(getattr(e, key))}",
+                source=source,
+                key=f"estimate.{key}",
+            )
     if not e.friction_coefficients or any(not m >= 0 for m in e.friction_coefficients):
         raise ConfigError(
             f"needs at least one coefficient, each >= 0; got {list(e.friction_coefficients)}",

@@ -546,6 +546,8 @@ def classify_kc(
     friction_ratio: NDArray[np.float64] | None = None,
     friction_hypotheses: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None,
     friction_prior: Sequence[float] = (),
+    kc_excess: NDArray[np.float64] | None = None,
+    kc_excess_sd: NDArray[np.float64] | None = None,
 ) -> Classification:
     """Posterior over contact modes, phalanges, best link and fraction for a measured K_c.
 
@@ -572,6 +574,9 @@ def classify_kc(
         slipping on the friction-cone edge elsewhere. ``p_sticking`` is then the posterior
         mass of the sticking points.
     friction_prior : prior weight of each friction hypothesis (normalised; empty: equal).
+    kc_excess, kc_excess_sd : (n_links,) what the measured K_c reads over the model's
+        first-contact K_c on each link, and that ratio's SD: a secant over a window after
+        contact takes in the stiffening that follows it (docs/model.md §7). Default: 1, 0.
     """
     fr = DEFAULT_FRACTIONS if fractions is None else np.asarray(fractions, dtype=float)
     if friction_hypotheses is not None:
@@ -599,7 +604,13 @@ def classify_kc(
     possible = np.isfinite(logw)
     if not possible.any():
         raise ModelError("no contact hypothesis is possible (friction limit too low?)")
-    sd = np.sqrt(kc_sd_nmm_per_rad**2 + (model_rel_uncertainty * kc_grid) ** 2)
+    rel_var = model_rel_uncertainty**2
+    if kc_excess is not None:
+        e = np.asarray(kc_excess, dtype=float)[None, :, None]
+        kc_grid = kc_grid * e
+        if kc_excess_sd is not None:
+            rel_var = rel_var + (np.asarray(kc_excess_sd, dtype=float)[None, :, None] / e) ** 2
+    sd = np.sqrt(kc_sd_nmm_per_rad**2 + rel_var * kc_grid**2)
     z = (kc_nmm_per_rad - kc_grid) / sd
     loglik = np.where(possible, log_likelihood(z, sd, kc_error_dof), -np.inf)
     lp = loglik + logw

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softcontact.config import ActuatorConfig, EstimateConfig, PipelineConfig
+from softcontact.config import PHALANGES, ActuatorConfig, EstimateConfig, PipelineConfig
 from softcontact.estimate.classify import KcTable, classify_kc
 from softcontact.estimate.fitting import (
     HingeFit,
@@ -109,6 +109,9 @@ class EstimatorContext:
     #: Breakpoints of the free curve θ_a(T_a) (piecewise linear), extended to 100 N·mm.
     free_ta_nmm: FloatArray
     free_theta_rad: FloatArray
+    #: Per link: the relative stiffening after contact per N·mm and its SD (the settings'
+    #: per-phalanx ``kc_stiffening_per_nmm``, ``kc_stiffening_sd_per_nmm``).
+    stiffening_per_link: tuple[FloatArray, FloatArray]
 
     @classmethod
     def from_pipeline(cls, cfg: PipelineConfig) -> EstimatorContext:
@@ -158,6 +161,10 @@ class EstimatorContext:
             moving_velocity_rad_s=0.25 * rest_velocity_rad_s,
             free_ta_nmm=(fta := np.unique(np.r_[0.0, breakaway_torques(model), 100.0])),
             free_theta_rad=actuator_angle(model, fta),
+            stiffening_per_link=tuple(
+                np.array([v[PHALANGES.index(p)] for p in model.phalanx], dtype=float)
+                for v in (settings.kc_stiffening_per_nmm, settings.kc_stiffening_sd_per_nmm)
+            ),
         )
 
 
@@ -287,6 +294,9 @@ class ContactMeasurement:
     kc_sd_nmm_per_rad: float = float("nan")
     gain: float = 1.0
     note: str = ""
+    #: The window (N·mm of T_a after contact) whose secant K_c stands for: the longer DIP
+    #: window's is brought back to ``kc_window_nmm``'s.
+    window_nmm: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -769,10 +779,12 @@ def _measure_at(
     secant by the window's excess."""
     m = _measure_contact(ctx, fm, kc_idx, w.nmm, pre)
     if m.outcome != "ok" or (w.excess == 1.0 and w.excess_sd == 0.0):
-        return m
+        return replace(m, window_nmm=w.nmm)
     kc = m.kc_nmm_per_rad / w.excess
     sd = math.hypot(m.kc_sd_nmm_per_rad / w.excess, kc * w.excess_sd / w.excess)
-    return replace(m, kc_nmm_per_rad=kc, kc_sd_nmm_per_rad=sd)
+    return replace(
+        m, kc_nmm_per_rad=kc, kc_sd_nmm_per_rad=sd, window_nmm=ctx.settings.kc_window_nmm
+    )
 
 
 def _agrees(short: ContactMeasurement, long: ContactMeasurement, w: _Window) -> bool:
@@ -822,6 +834,7 @@ def _fill_contact(
         meas.kc_nmm_per_rad,
         meas.kc_sd_nmm_per_rad,
         meas.rise_nmm / g,
+        meas.window_nmm,
     )
 
 
@@ -969,12 +982,19 @@ def _classify_into(
     kc: float,
     kc_sd: float,
     d_ta_nmm: float,
+    window_nmm: float,
 ) -> None:
-    """Phalanx, link, position and contact force of a measured K_c (fills ``est``)."""
+    """Phalanx, link, position and contact force of a K_c measured as the secant over
+    ``window_nmm`` after contact (fills ``est``)."""
     cfg = ctx.settings
     model = ctx.model
-    # The contact configuration is the preshaping one at the measured θ_a.
-    ta_lookup = float(torque_from_actuator_angle(model, theta_c))
+    # The contact configuration is the preshaping one at the measured θ_a, with every joint
+    # turning (from where the scan starts): a contact found at the last breakaway
+    # (:func:`_early_contact`) may sit a little before it, where the model would hold a
+    # joint at its stop and give another K_c.
+    theta_lookup = max(theta_c, ctx.theta_break_rad + _BREAK_MARGIN_RAD)
+    ta_lookup = float(torque_from_actuator_angle(model, theta_lookup))
+    a, a_sd = ctx.stiffening_per_link
     cls = classify_kc(
         model,
         ta_lookup,
@@ -984,6 +1004,8 @@ def _classify_into(
         kc_error_dof=cfg.kc_error_dof,
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
+        kc_excess=1.0 + a * window_nmm,
+        kc_excess_sd=a_sd * window_nmm,
         **_hypotheses(ctx, ta_lookup),
     )
     est.phalanx = cls.phalanx

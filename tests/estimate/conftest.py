@@ -1,9 +1,10 @@
 """Synthetic closings with known answers for the estimator's tests.
 
 Deliberately independent of softcontact.sim and softcontact.ingest: the quasi-static path is
-the free curve up to contact and the first-order contact response after it (slope K_c from
-docs/model.md's closed form, written out here), the sensor model is docs/model.md §2 inverted, and
-"ingest" is a plain Butterworth filter. Exact truth, cheap to make.
+the free curve up to contact and the contact response after it (slope K_c from
+docs/model.md's closed form, written out here, rising as the finger stiffens after contact:
+:func:`contact_theta`), the sensor model is docs/model.md §2 inverted, and "ingest" is a
+plain Butterworth filter. Exact truth, cheap to make.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.signal import butter, sosfiltfilt
 
-from softcontact.config import load_pipeline
+from softcontact.config import PHALANGES, load_pipeline
 
 CFG = load_pipeline()
 J = CFG.finger.joints
@@ -47,6 +48,27 @@ def kc_closed_form(ta, link, frac):
     return 1.0 / (X @ (C * X) - (X @ (C * G)) ** 2 / (G @ (C * G)))
 
 
+def stiffening_rate(link):
+    """The relative rise of the contact stiffness per N·mm after first contact on ``link``:
+    the pipeline's per-phalanx setting, which tests/estimate/test_kc_stiffening.py holds
+    against the simulator's quasi-static path and the independent contact engine."""
+    return CFG.estimate.kc_stiffening_per_nmm[PHALANGES.index(J[link - 1].phalanx)]
+
+
+def contact_theta(d_ta, kc, a):
+    """θ_a gained over a torque rise ``d_ta`` after contact when the tangent stiffness rises
+    as kc·(1 + 2a·d_ta): ∫ dT/K = ln(1 + 2a·d_ta)/(2a·kc). A secant over a window W then
+    reads about kc·(1 + a·W), as on the real path (a = 0: the straight line)."""
+    d_ta = np.asarray(d_ta, dtype=float)
+    return d_ta / kc if a == 0 else np.log1p(2 * a * d_ta) / (2 * a * kc)
+
+
+def contact_torque(d_theta, kc, a):
+    """The inverse of :func:`contact_theta`: the torque rise over ``d_theta`` after contact."""
+    d_theta = np.asarray(d_theta, dtype=float)
+    return d_theta * kc if a == 0 else np.expm1(2 * a * kc * d_theta) / (2 * a)
+
+
 @dataclass
 class Closing:
     t: np.ndarray
@@ -72,6 +94,7 @@ def make_closing(
     end_ta=23.0,
     cut_after_nmm=None,
     reopen=False,
+    stiffening=None,
 ):
     rng = np.random.default_rng(seed)
     eta = A.efficiency if eff_true is None else eff_true
@@ -81,7 +104,9 @@ def make_closing(
     if link is not None:
         kc = kc_closed_form(tc, link, frac)
         thc = float(free_theta_a(tc))
-        th = np.where(tc < T, thc + (T - tc) / kc, th)
+        a = stiffening_rate(link) if stiffening is None else stiffening
+        rise = contact_theta(np.maximum(T - tc, 0.0), kc, a)
+        th = np.where(tc < T, thc + rise, th)
     if drive == "ramp":
         rate = 4.0
         t = np.arange(0.0, 0.5 + end_ta / rate + 0.5, 1.0 / fs)

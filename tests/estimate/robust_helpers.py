@@ -9,9 +9,10 @@ Two sources of closings:
 - :func:`servo_trace` and :func:`ramp_trace` build traces the simulator does not make —
   closings that pause, reverse, hold, stall at the current limit, start mid-motion or only
   open — directly from the model, independently of the simulator: the quasi-static path is
-  the free curve θ_a(T_a) (docs/model.md §3) up to the contact torque T_c and the first-order
-  contact response θ_c + (T_a − T_c)/K_c after it (K_c from
-  :func:`softcontact.model.kc_first_contact`), and the sensor is docs/model.md §2 inverted
+  the free curve θ_a(T_a) (docs/model.md §3) up to the contact torque T_c and the contact
+  response after it, of slope K_c at contact (:func:`softcontact.model.kc_first_contact`)
+  rising as the finger stiffens (:func:`tests.estimate.conftest.contact_theta`), and the
+  sensor is docs/model.md §2 inverted
   (friction current i_f·sgn(φ̇), Gaussian noise, a 1 mA ADC step, 3000 counts per motor
   revolution, an arbitrary motor zero).
 
@@ -36,6 +37,7 @@ from softcontact.model import (
     torque_from_actuator_angle,
 )
 from softcontact.signal.actuation import actuation_arrays
+from tests.estimate.conftest import contact_theta, contact_torque, stiffening_rate
 
 CFG = load_pipeline()
 MODEL = FingerModel.from_config(CFG.finger)
@@ -136,7 +138,7 @@ def sensed(
 
 @dataclass(frozen=True)
 class Path:
-    """Quasi-static θ_a(T_a) of a closing: free curve, then a first-order contact response.
+    """Quasi-static θ_a(T_a) of a closing: free curve, then the stiffening contact response.
 
     ``link`` None: no contact (the free curve throughout).
     """
@@ -153,6 +155,11 @@ class Path:
         return float(kc_first_contact(MODEL, self.ta_contact_nmm, self.link, c))
 
     @property
+    def stiffening(self) -> float:
+        """Relative stiffening per N·mm after contact (:func:`contact_theta`)."""
+        return 0.0 if self.link is None else stiffening_rate(self.link)
+
+    @property
     def theta_contact_rad(self) -> float:
         if self.link is None:
             return float("inf")
@@ -163,22 +170,20 @@ class Path:
         th = actuator_angle(MODEL, np.maximum(ta, 0.0))
         if self.link is None:
             return th
-        return np.where(
-            ta > self.ta_contact_nmm,
-            self.theta_contact_rad + (ta - self.ta_contact_nmm) / self.kc_nmm_per_rad,
-            th,
+        rise = contact_theta(
+            np.maximum(ta - self.ta_contact_nmm, 0.0), self.kc_nmm_per_rad, self.stiffening
         )
+        return np.where(ta > self.ta_contact_nmm, self.theta_contact_rad + rise, th)
 
     def ta_of_theta(self, theta_a_rad: np.ndarray) -> np.ndarray:
         th = np.asarray(theta_a_rad, dtype=float)
         ta = torque_from_actuator_angle(MODEL, th)
         if self.link is None:
             return ta
-        return np.where(
-            th > self.theta_contact_rad,
-            self.ta_contact_nmm + (th - self.theta_contact_rad) * self.kc_nmm_per_rad,
-            ta,
+        rise = contact_torque(
+            np.maximum(th - self.theta_contact_rad, 0.0), self.kc_nmm_per_rad, self.stiffening
         )
+        return np.where(th > self.theta_contact_rad, self.ta_contact_nmm + rise, ta)
 
 
 def piecewise_profile(

@@ -48,9 +48,12 @@ def test_each_phalanx_is_named(frictionless_ctx, ctx, drive, link, frac, tc):
 
 
 def test_noise_free_kc_matches_model(ctx):
+    # On a straight contact path the secant is K_c itself ...
+    straight = make_closing(7, 0.4, 17.0, noise_a=0.0, stiffening=0.0)
+    assert run(ctx, straight).kc_measured_nmm_per_rad == pytest.approx(straight.kc, rel=0.02)
+    # ... and on the stiffening one the position is still found.
     c = make_closing(7, 0.4, 17.0, noise_a=0.0)
     e = run(ctx, c)
-    assert e.kc_measured_nmm_per_rad == pytest.approx(c.kc, rel=0.02)
     assert e.link == 7
     assert e.position_fraction_lo <= 0.4 <= e.position_fraction_hi
     assert abs(e.t_contact_s - c.t_contact) < 0.005
@@ -98,7 +101,7 @@ def test_cut_off_after_contact_is_too_short(ctx):
 def test_efficiency_error_cancels_with_self_calibration(ctx, eff_true):
     ratios = []
     for seed in range(6):
-        c = make_closing(5, 0.6, 17.0, eff_true=eff_true, seed=seed)
+        c = make_closing(5, 0.6, 17.0, eff_true=eff_true, seed=seed, stiffening=0.0)
         e = run(ctx, c)
         assert e.phalanx == "PIP"
         ratios.append(e.kc_measured_nmm_per_rad / c.kc)
@@ -116,7 +119,9 @@ def test_without_self_calibration_the_gain_error_shows(ctx):
     )
     ratios = [
         run(raw, c).kc_measured_nmm_per_rad / c.kc
-        for c in (make_closing(5, 0.6, 17.0, eff_true=0.77, seed=s) for s in range(6))
+        for c in (
+            make_closing(5, 0.6, 17.0, eff_true=0.77, seed=s, stiffening=0.0) for s in range(6)
+        )
     ]
     assert np.mean(ratios) == pytest.approx(0.70 / 0.77, abs=0.035)
 
