@@ -4,9 +4,12 @@
    (bench/bench_ingest.py);
 2. estimator accuracy on simulated real-finger effects, before and after calibrate, and the
    estimation time of one log (bench/bench_estimate.py);
-3. the online estimator against offline `estimate`: agreement, latency and per-sample cost
+3. the estimator on logs of an independent contact engine (tests/engine/contact_engine.py,
+   physics we did not write into our simulator), after calibrate and with the true finger
+   (bench/bench_engine.py);
+4. the online estimator against offline `estimate`: agreement, latency and per-sample cost
    on simulated closings (bench/bench_online.py);
-4. the scale row: 10 000 closings ingested and estimated with --workers equal to the core
+5. the scale row: 10 000 closings ingested and estimated with --workers equal to the core
    count, the speed-up from 1 to N workers and the peak memory per worker
    (bench/bench_scale.py).
 
@@ -48,6 +51,7 @@ def _machine() -> str:
 def main() -> int:
     quick = "--quick" in sys.argv[1:]
     scale_only = "--scale-only" in sys.argv[1:]
+    import bench_engine
     import bench_estimate
     import bench_ingest
     import bench_online
@@ -60,6 +64,8 @@ def main() -> int:
         bench_ingest.main(["--n", "200000", "--big", "0"] if quick else [])
         print()
         rc = bench_estimate.main(["--quick"] if quick else [])
+        print()
+        bench_engine.main(["--n", "12"] if quick else [])
         print()
         bench_online.main(["--quick"] if quick else [])
         print()
