@@ -256,7 +256,7 @@ class EstimateConfig:
     #: window of W N·mm reads 1 + a·W times the first-contact K_c of the model's tables, a
     #: per N·mm of T_a, one value per phalanx of ``PHALANGES`` (MCP, PIP, DIP). Measured on
     #: the quasi-static contact path (§6) and on an independent contact engine alike.
-    kc_stiffening_per_nmm: tuple[float, ...] = (0.0, 0.025, 0.065)
+    kc_stiffening_per_nmm: tuple[float, ...] = (0.0, 0.015, 0.065)
     #: ... and the SD of a (object radius and position), per phalanx, per N·mm.
     kc_stiffening_sd_per_nmm: tuple[float, ...] = (0.005, 0.015, 0.016)
     #: Degrees of freedom ν of the Student-t likelihood of a measured K_c about a hypothesis
