@@ -506,10 +506,10 @@ def _locate(
 
 
 def _dip_share(
-    lp: FloatArray, phal: NDArray[np.str_], fr: FloatArray, boundary: float
+    lp: FloatArray, dip_links: NDArray[np.int64], fr: FloatArray, boundary: float
 ) -> tuple[str, float]:
-    """DIP position A/B and p(A | DIP), summed over modes."""
-    w = np.exp(lp[:, phal == "DIP"] - float(lp.max()))
+    """DIP position A/B and p(A | DIP), summed over modes (``dip_links``: the DIP's links)."""
+    w = np.exp(lp[:, dip_links] - float(lp.max()))
     a = float(w[..., fr < boundary].sum())
     b = float(w[..., fr >= boundary].sum())
     p_a = a / (a + b) if a + b > 0 else 0.5
@@ -614,7 +614,6 @@ def classify_kc(
     z = (kc_nmm_per_rad - kc_grid) / sd
     loglik = np.where(possible, log_likelihood(z, sd, kc_error_dof), -np.inf)
     lp = loglik + logw
-    phal = np.array(model.phalanx)
     links = _phalanx_links(tuple(model.phalanx))
     present = [p for p, on in links.items() if possible[:, on].any()]
     probs = _phalanx_posterior(lp, links, present)
@@ -624,14 +623,16 @@ def classify_kc(
     ranges = _mode_ranges(kc_grid, possible, links, present)
     overlap = _overlap(ranges, best_p, kc_nmm_per_rad, kc_sd_nmm_per_rad, k_sd)
     if overlap:
-        profile = {p: float(np.exp(loglik[:, phal == p].max() - loglik.max())) for p in present}
+        profile = {p: float(np.exp(loglik[:, links[p]].max() - loglik.max())) for p in present}
         confidence = min(confidence, profile[best_p] / sum(profile.values()))
     mass = np.exp(lp - float(lp.max()))
     p_stick = float(mass[sticks].sum() / mass.sum())
     contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"
     order = _hypothesis_order(mass, sticks, contact_mode)
     m, link_idx, fi, lo, hi = _locate(loglik, z, links[best_p], order, fr)
-    dip_pos, p_a = _dip_share(lp, phal, fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
+    dip_pos, p_a = (
+        _dip_share(lp, links["DIP"], fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
+    )
     return Classification(
         phalanx=best_p,
         link=link_idx + 1,

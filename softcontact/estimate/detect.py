@@ -225,6 +225,12 @@ def _first_reaching(envelope: FloatArray, value: float) -> int:
     return int(envelope.searchsorted(value, side="left"))
 
 
+def _scan_start(thf: FloatArray, theta_rad: float) -> int:
+    """The first forward sample whose θ_a has come ``_BREAK_MARGIN_RAD`` past ``theta_rad``
+    (a breakaway angle): where the stiffness scan starts."""
+    return int(np.searchsorted(np.maximum.accumulate(thf), theta_rad + _BREAK_MARGIN_RAD))
+
+
 #: Segment codes inside the estimator; :func:`estimate_finger` returns the labels.
 _REST, _PRESHAPING, _CONTACT = 0, 1, 2
 _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
@@ -406,7 +412,7 @@ def _straightened(ctx: EstimatorContext, fm: ForwardMotion) -> ForwardMotion | N
     tb, th_b = ctx.ta_break_nmm, ctx.theta_break_rad
     below = np.minimum(fm.tf, tb)
     shift = th_b + (below - tb) / ctx.kt_nmm_per_rad - np.interp(below, fta, fth)
-    r0 = int(np.searchsorted(np.maximum.accumulate(fm.thf), fth[1] + _BREAK_MARGIN_RAD))
+    r0 = _scan_start(fm.thf, float(fth[1]))
     if r0 >= fm.r0:
         return None
     return replace(fm, thraw=fm.thraw + shift, thf=fm.thf + shift, r0=r0)
@@ -513,7 +519,7 @@ def _forward_motion(
     dt = np.diff(tt)
     step = median(dt) if dt.size else 0.0
     t_move = np.concatenate([[0.0], np.cumsum(np.minimum(dt, 1.5 * step))])
-    r0 = int(np.searchsorted(np.maximum.accumulate(thf), ctx.theta_break_rad + _BREAK_MARGIN_RAD))
+    r0 = _scan_start(thf, ctx.theta_break_rad)
     return ForwardMotion(
         idx=idx,
         thraw=th_raw_all[idx],
