@@ -248,6 +248,11 @@ class EstimateConfig:
     #: Scale K_c by the ratio of the measured to the model preshaping tangent stiffness, which
     #: cancels a gain error (efficiency, torque constant) of the current-to-torque conversion.
     self_calibrate: bool = True
+    #: ... but only where that ratio is within this share of 1: a preshaping slope further
+    #: off is not the straight free curve (a breakpoint or a lag's transient inside the
+    #: span), so K_c and T_a are left uncorrected. The same bound holds the breakaway
+    #: second look's straightened preshaping slope to the model's.
+    max_gain_correction: float = 0.2
     #: Phalanx confidence below this makes the status ``ambiguous``.
     min_confidence: float = 0.8
     #: Relative model uncertainty on K_c added in quadrature to the fit's uncertainty.
@@ -470,6 +475,7 @@ RANGES: dict[str, Range] = {
     "estimate.pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.min_confidence": Range(0.0, 1.0),
     "estimate.model_rel_uncertainty": Range(0.0, 10.0),
+    "estimate.max_gain_correction": Range(0.0, 0.9),
     "estimate.kc_stiffening_per_nmm": Range(-0.2, 1.0),
     "estimate.kc_stiffening_sd_per_nmm": Range(0.0, 1.0),
     "estimate.kc_error_dof": Range(1.0, 1e6),

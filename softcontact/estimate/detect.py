@@ -32,6 +32,8 @@ and the filtered actuation torque T_a and actuator angle θ_a. The steps:
    ``self_calibrate`` it is divided by g = s_pre / K_t,model, the measured over the model
    preshaping tangent stiffness, which cancels gain errors of the current-to-torque
    conversion (efficiency, torque constant) — the slope ratio does not depend on them.
+   A g further than ``max_gain_correction`` from 1 is not a gain error but a span off the
+   straight free curve (a breakpoint, a lag's transient): K_c is then left uncorrected.
    A detection whose K_c stays below ``min_stiffness_ratio`` × K_t was noise: the next
    candidate is tried.
 5. **Classification** of K_c against the model tables at the contact configuration — the
@@ -237,9 +239,6 @@ _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
 #: How far past the last breakaway (θ_a, rad) the scan starts: the corner the breakaway
 #: leaves in θ_a(T_a), rounded by the filter and the lag, is behind it.
 _BREAK_MARGIN_RAD = 0.03
-#: How far the straightened preshaping slope may be off the model's (a fraction) for a
-#: contact at the breakaway to count (:func:`_early_contact`).
-_STRAIGHT_GAIN_TOL = 0.2
 
 
 def _labelled_segments(fn: Callable[..., FingerEstimate]) -> Callable[..., FingerEstimate]:
@@ -436,7 +435,7 @@ def _early_contact(
     # (a calibrated finger's gain correction is within a few per cent); a lag's transient at
     # the start of the closing, or breakpoints elsewhere than the model's, bend it.
     pre = _pre_contact(ctx, early, meas.kc_idx).fit.slope / ctx.kt_nmm_per_rad
-    if not abs(pre - 1.0) <= _STRAIGHT_GAIN_TOL:
+    if not abs(pre - 1.0) <= ctx.settings.max_gain_correction:
         return None
     # The encoder's own θ_a at the instant, not the straightened one.
     return replace(meas, theta_c_rad=float(fm.thraw[meas.kc_idx]))
@@ -682,13 +681,20 @@ def _preshaping_gain(
     ctx: EstimatorContext, fm: ForwardMotion, pre: slice, pre_fit: LineFit, tk: float
 ) -> tuple[float, float, str]:
     """The gain correction g (± SD) of step 4: the preshaping slope before the contact over
-    the model's, or 1 with a note when it is off by more than 2×.
+    the model's, or 1 with a note when it is further than ``max_gain_correction`` from 1.
 
     The slope is fitted over ``pre_window_nmm``, and over ``detect_pre_window_nmm`` when
     that is longer, the log has it and the two agree within two standard errors of their
     difference: the free curve is straight with every joint turning, so the longer span
     costs no bias and cuts the slope's noise, which enters every K_c in heavy current noise.
     Where they disagree (a lag's rounded breakpoints, a reversal), the short one is kept.
+
+    A current-gain error moves g by a few per cent (a calibrated finger's is within ±0.07
+    on an independent engine's logs). A g far beyond that says the span is not on the
+    straight free curve: a contact just past a breakaway, whose corner a lag or a real
+    finger's own breakpoints put inside the span, reads 1.3–1.4× stiff there. Scaling K_c
+    and T_a by it would move a PIP contact's K_c into the MCP range; they are left as the
+    pipeline's gain gives them.
     """
     cfg = ctx.settings
     thraw, traw, kt = fm.thraw, fm.traw, ctx.kt_nmm_per_rad
@@ -706,8 +712,11 @@ def _preshaping_gain(
             if math.isfinite(fit.slope) and abs(fit.slope - slope) <= 2.0 * se:
                 slope, sd = fit.slope, l_sd
     g = slope / kt
-    if not 0.5 <= g <= 2.0:
-        return 1.0, 0.0, f"preshaping stiffness is {g:.2f}× the model's; gain not corrected"
+    if not abs(g - 1.0) <= cfg.max_gain_correction:
+        return 1.0, 0.0, (
+            f"preshaping stiffness is {g:.2f}× the model's (off the straight free curve); "
+            "gain not corrected"
+        )
     return g, sd / kt, ""
 
 

@@ -166,3 +166,17 @@ def test_dip_contacts_keep_the_papers_window():
     a = run(_ctx_with(kc_window_soft_nmm=1.5), c)
     b = run(_ctx_with(kc_window_soft_nmm=3.0), c)
     assert a.kc_measured_nmm_per_rad == b.kc_measured_nmm_per_rad
+
+
+@pytest.mark.parametrize("eff_true", [0.5, 0.95])  # 0.70 in the pipeline: 1.4× and 0.74×
+def test_a_preshaping_slope_far_off_the_model_is_not_taken_for_a_gain_error(ctx, eff_true):
+    """A g beyond ``max_gain_correction`` (0.2) is a span off the straight free curve, not
+    a gain error: K_c keeps the pipeline's gain (ratio 0.70 / eff_true) and says so."""
+    ratios = []
+    for seed in range(4):
+        c = make_closing(5, 0.6, 17.0, eff_true=eff_true, seed=seed, stiffening=0.0)
+        e = run(ctx, c)
+        assert e.gain_correction == 1.0
+        assert "gain not corrected" in e.message
+        ratios.append(e.kc_measured_nmm_per_rad / c.kc)
+    assert np.mean(ratios) == pytest.approx(0.70 / eff_true, rel=0.035)
