@@ -35,16 +35,20 @@ from softcontact.config import PipelineConfig
 from softcontact.errors import ConfigError, InputError
 from softcontact.estimate.commands import _context
 from softcontact.estimate.detect import (
+    _BREAK_MARGIN_RAD,
     EstimatorContext,
     FingerEstimate,
     ForwardMotion,
     _closing_span,
+    _early_contact,
     _fill_contact,
+    _first_contact,
     _forward_motion,
     _longer_window,
     _measure_contact,
     _measured_kc,
     _refine,
+    _stiffness_scan,
     estimate_finger,
 )
 from softcontact.estimate.fitting import hinge_scan
@@ -77,6 +81,9 @@ class OnlineSettings:
     #: A finger standing still this long (s) after contact is classified on the K_c
     #: windows it has (a hold, a stall at the current limit).
     stop_s: float = 0.05
+    #: T_a rise (N·mm) between two tries of the breakaway look (a contact right at the
+    #: last breakaway, which the detector cannot see: docs/online.md).
+    breakaway_step_nmm: float = 0.5
 
 
 @dataclass
@@ -94,6 +101,8 @@ class _Closing:
     #: The sample of the contact instant the trigger located (absolute).
     contact_sample: int = -1
     still: int = 0  # samples since the motor last turned forward
+    #: T_a (N·mm) of the next breakaway look; inf once no contact there can be found.
+    next_look_nmm: float = math.inf
 
 
 class OnlineEstimator:
@@ -220,6 +229,8 @@ class OnlineEstimator:
         det = self._det
         if det is not None and not c.contact and det.at(self._buf, i, th, thr, tar, d):
             self._contact(c, i)
+        if not c.contact and c.env_nmm >= c.next_look_nmm:
+            self._breakaway_look(c, i)
         # The finger has stood still (or opened) for ``stop_s``: the closing's torque has
         # stopped rising, and the K_c windows it has are all it will have.
         c.still = 0 if d == 1 else c.still + 1
@@ -236,6 +247,7 @@ class OnlineEstimator:
             start = self._fall + _rest_middle(th, cfg.closing_end_rad)
             buf.drop_before(start)
         self._closing = _Closing(self._n_closings, start)
+        self._closing.next_look_nmm = self._first_look_nmm()
         self._n_closings += 1
         if self._det is None:
             self._det = Stiffening(self.settings.detector, self._causal.step_s, self.ctx)
@@ -304,21 +316,50 @@ class OnlineEstimator:
                 found, fm.env, fm.thraw, fm.traw, fm.t_move, fm.r0, fm.thf.size,
                 cfg.pre_window_nmm, cfg.kc_window_nmm,
             ).idx  # fmt: skip
+        self._contact_at(c, i, fm, k, self._det.reason)
+
+    def _first_look_nmm(self) -> float:
+        """T_a of the first breakaway look: where a contact at the first breakaway has the
+        windows the look needs; inf where the model's joints break away together (the look
+        has nothing to straighten)."""
+        ctx, cfg = self.ctx, self.ctx.settings
+        first = float(ctx.free_ta_nmm[1])
+        if first >= ctx.ta_break_nmm - 1e-6:
+            return math.inf
+        return first + max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+
+    def _breakaway_look(self, c: _Closing, i: int) -> None:
+        """The offline second look (:func:`softcontact.estimate.detect._early_contact`) on
+        the closing so far, every ``breakaway_step_nmm`` until T_a is past the span it
+        covers, where the first scan finds nothing (offline's order): a contact it finds,
+        with its windows inside what has come, is ``contact``."""
+        ctx, cfg = self.ctx, self.ctx.settings
+        c.next_look_nmm = c.env_nmm + self.settings.breakaway_step_nmm
+        margin = _BREAK_MARGIN_RAD * ctx.kt_nmm_per_rad
+        reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+        if c.env_nmm > ctx.ta_break_nmm + margin + cfg.detect_pre_window_nmm + reach:
+            c.next_look_nmm = math.inf  # the last look covering the whole span
+        fm = self._forward(self._prefix(c, i))
+        if fm is None or fm.r0 >= fm.thf.size:
+            return
+        meas = _early_contact(ctx, fm, [])
+        if meas is None or fm.env[-1] < fm.env[meas.kc_idx] + reach:
+            return
+        scan = _stiffness_scan(ctx, fm)
+        if not isinstance(scan, str) and _first_contact(ctx, fm, scan, []) is not None:
+            return  # the first scan's contact, the detector's to find
+        self._contact_at(c, i, fm, meas.kc_idx, "breakaway")
+
+    def _contact_at(self, c: _Closing, i: int, fm: ForwardMotion, k: int, trigger: str) -> None:
+        """``contact`` at forward sample ``k`` of the closing so far, emitted at ``i``."""
+        cfg = self.ctx.settings
         meas = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
         c.contact = True
         c.contact_sample = c.seg_start + int(fm.idx[k])
         c.contact_env_nmm = float(fm.env[k])
         c.next_try_nmm = c.contact_env_nmm + cfg.kc_window_nmm + self.settings.retry_nmm
-        self._emit(
-            "contact",
-            i,
-            {
-                "t_s": float(fm.tt[k]),
-                "ta_nmm": meas.ta_c_nmm,
-                "theta_a_rad": meas.theta_c_rad,
-                "trigger": self._det.reason,
-            },
-        )
+        data = {"t_s": float(fm.tt[k]), "ta_nmm": meas.ta_c_nmm, "theta_a_rad": meas.theta_c_rad}
+        self._emit("contact", i, {**data, "trigger": trigger})
 
     def _estimate(self, c: _Closing, i: int) -> tuple[FingerEstimate, tuple[np.ndarray, ...]]:
         c.attempts += 1

@@ -20,6 +20,7 @@ import pytest
 from softcontact.config import load_pipeline
 from softcontact.estimate.commands import run_estimate
 from softcontact.ingest.commands import run_ingest
+from softcontact.online import OnlineEstimator
 from softcontact.progress import NULL
 from tests.engine.contact_engine import (
     ClosingSpec,
@@ -43,7 +44,8 @@ CASES = [  # (drive, link, fraction, radius mm)
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
     """The engine's closings of one finger with staggered breakaways, the true pipeline,
-    ingested and estimated; (contacts, truth, last breakaway T_a)."""
+    ingested and estimated; (contacts, truth, last breakaway T_a, the logs' folder, the
+    true pipeline)."""
     out = tmp_path_factory.mktemp("breakaway")
     cfg = load_pipeline()
     nominal = Finger.from_pipeline(cfg)
@@ -63,12 +65,12 @@ def corpus(tmp_path_factory):
     assert run_ingest([logs], true, out / "ing", force=True, progress=NULL).exit_code == 0
     assert run_estimate(out / "ing", true, out / "est", force=True).exit_code == 0
     contacts = pd.read_parquet(out / "est" / "contacts.parquet").set_index("log_id")
-    return contacts, pd.DataFrame(rows).set_index("log_id"), tb
+    return contacts, pd.DataFrame(rows).set_index("log_id"), tb, logs, true
 
 
 @pytest.mark.parametrize("log_id", [f"c{k}" for k in range(len(CASES))])
 def test_a_contact_at_the_last_breakaway_is_found_at_its_instant(corpus, log_id):
-    contacts, truth, tb = corpus
+    contacts, truth, tb, _, _ = corpus
     row, true = contacts.loc[log_id], truth.loc[log_id]
     assert true["ta_contact_nmm"] == pytest.approx(tb + 0.05, abs=0.1)  # where it was placed
     assert row["contact_detected"], row["message"]
@@ -80,5 +82,25 @@ def test_a_contact_at_the_last_breakaway_is_found_at_its_instant(corpus, log_id)
 
 @pytest.mark.parametrize("log_id", ["free_ramp", "free_servo"])
 def test_a_free_closing_of_that_finger_stays_free(corpus, log_id):
-    contacts, _, _ = corpus
+    contacts, *_ = corpus
     assert not contacts.loc[log_id, "contact_detected"], contacts.loc[log_id, "message"]
+
+
+@pytest.mark.parametrize("log_id", [f"c{k}" for k in range(len(CASES))])
+def test_online_the_contact_at_the_breakaway_is_named_while_the_finger_closes(corpus, log_id):
+    """The online detector cannot see these either; the offline second look, run on the
+    closing so far, names the instant before the finger opens, and the class is offline's."""
+    contacts, truth, _, logs, true = corpus
+    log = pd.read_csv(logs / f"{log_id}.csv")
+    t, cur, phi = (log.iloc[:, j].to_numpy() for j in range(3))
+    online = OnlineEstimator(true)
+    events = online.update(t, cur, phi) + online.finish()
+    kinds = [e.kind for e in events]
+    assert kinds == ["contact", "classified", "released"], kinds
+    contact, classified, released = events
+    assert abs(contact.data["t_s"] - truth.loc[log_id, "t_contact_s"]) < 0.05
+    assert contact.data["trigger"] == "breakaway"
+    assert contact.emitted_at_s < released.emitted_at_s - 0.5  # not at the release
+    offline = contacts.loc[log_id]
+    assert classified.data["phalanx"] == offline["phalanx"]
+    assert classified.data["t_s"] == pytest.approx(offline["t_contact_s"], abs=1e-6)
