@@ -11,28 +11,15 @@ first contact. Free closings of the same finger must stay free.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pandas as pd
 import pytest
 
 from softcontact.config import load_pipeline
-from softcontact.estimate.commands import run_estimate
-from softcontact.ingest.commands import run_ingest
 from softcontact.online import OnlineEstimator
-from softcontact.progress import NULL
-from tests.engine.contact_engine import (
-    ClosingSpec,
-    Effects,
-    Finger,
-    simulate_closing,
-    true_pipeline_text,
-)
+from tests.engine.contact_engine import ClosingSpec, Effects, true_pipeline_text
+from tests.engine.engine_runs import estimated, staggered_finger
 
-#: Preload factors per joint (1 for the joints without one): the three elastic joints break
-#: away at 11.4, 12.5 and 13.4 N·mm, as in a real finger 10 % off its datasheet.
-PRELOAD_SCALE = (1.04, 1.0, 1.0, 1.0, 1.12, 1.0, 0.95)
 CASES = [  # (drive, link, fraction, radius mm)
     ("ramp", 7, 0.8, 14.0),
     ("servo", 5, 0.3, 5.0),
@@ -47,25 +34,16 @@ def corpus(tmp_path_factory):
     ingested and estimated; (contacts, truth, last breakaway T_a, the logs' folder, the
     true pipeline)."""
     out = tmp_path_factory.mktemp("breakaway")
-    cfg = load_pipeline()
-    nominal = Finger.from_pipeline(cfg)
-    f = replace(nominal, th0=nominal.th0 * np.array(PRELOAD_SCALE))
+    nominal, f, tb = staggered_finger()
     breakaway = np.where(f.elastic, f.k * f.th0 / f.X, 0.0)
-    tb = float(breakaway.max())
     assert np.sort(breakaway[f.elastic])[-2] < tb - 0.5  # staggered, as the test needs
-    logs = out / "logs"
-    logs.mkdir()
     specs = [
         ClosingSpec(f"c{k}", d, link, fr, tb + 0.05, r, seed=100 + k)
         for k, (d, link, fr, r) in enumerate(CASES)
     ] + [ClosingSpec(f"free_{d}", d, seed=200 + k) for k, d in enumerate(("ramp", "servo"))]
-    rows = [simulate_closing(s, f, Effects(), logs) for s in specs]
-    (out / "true.toml").write_text(true_pipeline_text(cfg, nominal, f, 0.0))
-    true = load_pipeline(out / "true.toml")
-    assert run_ingest([logs], true, out / "ing", force=True, progress=NULL).exit_code == 0
-    assert run_estimate(out / "ing", true, out / "est", force=True).exit_code == 0
-    contacts = pd.read_parquet(out / "est" / "contacts.parquet").set_index("log_id")
-    return contacts, pd.DataFrame(rows).set_index("log_id"), tb, logs, true
+    text = true_pipeline_text(load_pipeline(), nominal, f, 0.0)
+    contacts, truth, logs, true = estimated(out, specs, f, Effects(), text)
+    return contacts, truth, tb, logs, true
 
 
 @pytest.mark.parametrize("log_id", [f"c{k}" for k in range(len(CASES))])

@@ -13,24 +13,11 @@ pipeline and the engine's lag, and are judged by the engine's first contact.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
-import numpy as np
-import pandas as pd
 import pytest
 
 from softcontact.config import load_pipeline
-from softcontact.estimate.commands import run_estimate
-from softcontact.ingest.commands import run_ingest
-from softcontact.progress import NULL
-from tests.engine.contact_engine import (
-    ClosingSpec,
-    Effects,
-    Finger,
-    simulate_closing,
-    true_pipeline_text,
-)
-from tests.engine.test_breakaway_contact import PRELOAD_SCALE
+from tests.engine.contact_engine import ClosingSpec, Effects, true_pipeline_text
+from tests.engine.engine_runs import estimated, staggered_finger
 
 LAG_S = 0.08
 CASES = [  # (drive, PIP link, fraction, T_a past the last breakaway, N·mm)
@@ -44,24 +31,15 @@ CASES = [  # (drive, PIP link, fraction, T_a past the last breakaway, N·mm)
 @pytest.fixture(scope="module")
 def contacts(tmp_path_factory):
     out = tmp_path_factory.mktemp("gain_off")
-    cfg = load_pipeline()
-    nominal = Finger.from_pipeline(cfg, tau=LAG_S)
-    f = replace(nominal, th0=nominal.th0 * np.array(PRELOAD_SCALE))
-    tb = float(np.where(f.elastic, f.k * f.th0 / f.X, 0.0).max())
-    logs = out / "logs"
-    logs.mkdir()
+    nominal, f, tb = staggered_finger(LAG_S)
     specs = [
         ClosingSpec(f"c{k}", d, link, fr, tb + past, 6.0, seed=300 + k)
         for k, (d, link, fr, past) in enumerate(CASES)
     ]
-    rows = [simulate_closing(s, f, Effects(lag_s=LAG_S), logs) for s in specs]
     # The datasheet finger with the engine's lag: the breakaways are the model's, not f's.
-    (out / "pipeline.toml").write_text(true_pipeline_text(cfg, nominal, nominal, LAG_S))
-    p = load_pipeline(out / "pipeline.toml")
-    assert run_ingest([logs], p, out / "ing", force=True, progress=NULL).exit_code == 0
-    assert run_estimate(out / "ing", p, out / "est", force=True).exit_code == 0
-    est = pd.read_parquet(out / "est" / "contacts.parquet").set_index("log_id")
-    return est, pd.DataFrame(rows).set_index("log_id")
+    text = true_pipeline_text(load_pipeline(), nominal, nominal, LAG_S)
+    est, truth, _, _ = estimated(out, specs, f, Effects(lag_s=LAG_S), text)
+    return est, truth
 
 
 @pytest.mark.parametrize("log_id", [f"c{k}" for k in range(len(CASES))])
