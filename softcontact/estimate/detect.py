@@ -713,14 +713,8 @@ def _preshaping_gain(
                 slope, sd = fit.slope, l_sd
     g = slope / kt
     if not abs(g - 1.0) <= cfg.max_gain_correction:
-        return (
-            1.0,
-            0.0,
-            (
-                f"preshaping stiffness is {g:.2f}× the model's (off the straight free curve); "
-                "gain not corrected"
-            ),
-        )
+        off = f"preshaping stiffness is {g:.2f}× the model's (off the straight free curve)"
+        return 1.0, 0.0, f"{off}; gain not corrected"
     return g, sd / kt, ""
 
 
