@@ -324,6 +324,9 @@ class ModelFit:
     notes: tuple[str, ...] = ()
     #: SD of τ when τ is fixed at a value another fit determined (:func:`_with_lag_of`).
     tau_sd_s: float | None = None
+    #: The model choice's part of τ's SD (:func:`_with_lag_of`): reported with it, not
+    #: weighed in whether τ is determined.
+    tau_choice_sd_s: float = 0.0
 
     def params(self, spec: FreeFingerSpec) -> Params:
         """The fit's parameters in physical units."""
@@ -942,6 +945,7 @@ def assemble(
     eta = p.gain / spec.gain_per_efficiency
     stiff, pre = _elastic_values(fit, spec)
     tau_sd = fit.sd("tau_s", spec) if lay.tau_free else (fit.tau_sd_s or 0.0)
+    tau_sd = math.hypot(tau_sd, fit.tau_choice_sd_s)
     tau_ok = lay.tau_free or fit.tau_sd_s is not None
     return Identification(
         efficiency=_value(eta, eta * fit.sd("gain_rel", spec) / fit.x[0], spec.efficiency),
@@ -1039,12 +1043,20 @@ def _with_lag_of(
     takes that scatter for lag (80 ms came out 100–190 ms over ±10 % fingers). The
     per-joint fit lets each breakaway sit where it is, so its τ is the lag's alone; the
     other parameters are the common fit's again at that τ.
+
+    Where current noise blurs the breakaways the per-joint fit errs the other way: it
+    bends its breakaways into the rounding and reads τ low (over 10 engine fingers drawn
+    ±10 % with 5 mA and 80 ms, per-joint 53–83 ms at SDs of 6–9 ms, common scale 86–147
+    ms; the true lag lay between the two every time). τ's SD therefore adds the spread
+    of a value uniform between the two fits, |τ_common − τ_joints|/√12; whether τ is
+    determined still rests on the per-joint fit's own SD.
     """
     tau = lag.params(spec).tau
     masked = [_without_stop_return(log, spec, tau) for log in raw]
     fixed = replace(fit.layout, tau_free=False, tau_fixed=tau)
     refit = _refit(fit, fixed, masked, spec, f_scale)
-    return replace(refit, tau_sd_s=lag.sd("tau_s", spec)), masked
+    choice = abs(fit.params(spec).tau - tau) / math.sqrt(12.0)
+    return replace(refit, tau_sd_s=lag.sd("tau_s", spec), tau_choice_sd_s=choice), masked
 
 
 def _robust_scale(fit: ModelFit, logs: list[FitLog], spec: FreeFingerSpec) -> float:
