@@ -48,5 +48,5 @@ def test_a_corner_in_the_preshaping_span_is_not_taken_for_a_gain_error(contacts,
     row = est.loc[log_id]
     assert truth.loc[log_id, "link"] in (5, 6)  # the engine met the PIP phalanx first
     assert row["contact_detected"], row["message"]
-    assert abs(row["gain_correction"] - 1.0) <= 0.2
+    assert abs(row["gain_correction"] - 1.0) <= load_pipeline().estimate.max_gain_correction
     assert row["phalanx"] == "PIP", row.to_dict()
