@@ -689,8 +689,9 @@ def _preshaping_gain(
     costs no bias and cuts the slope's noise, which enters every K_c in heavy current noise.
     Where they disagree (a lag's rounded breakpoints, a reversal), the short one is kept.
 
-    A current-gain error moves g by a few per cent (a calibrated finger's is within ±0.07
-    on an independent engine's logs). A g far beyond that says the span is not on the
+    A current-gain error moves g by a few per cent (after calibrate, 0.92–1.06 on five of
+    an independent engine's corpora; its ±10 % finger has two contacts at 1.18). A g far
+    beyond that says the span is not on the
     straight free curve: a contact just past a breakaway, whose corner a lag or a real
     finger's own breakpoints put inside the span, reads 1.3–1.4× stiff there. Scaling K_c
     and T_a by it would move a PIP contact's K_c into the MCP range; they are left as the
