@@ -103,8 +103,21 @@ def _calibrated(corpus: Path, cfg: PipelineConfig, work: Path) -> tuple[Pipeline
     cal = load_pipeline(out)
     return cal, (
         f"eta {cal.actuator.efficiency:.3f}, i_f {cal.actuator.friction_current_a * 1e3:.1f} mA, "
-        f"lag {cal.finger.lag_time_constant_s * 1e3:.0f} ms"
+        f"{_lag_found(res.summary['values']['lag_time_constant_s'], corpus)}"
     )
+
+
+def _lag_found(lag: dict, corpus: Path) -> str:
+    """calibrate's lag ± SD against the corpus's true one (its true_pipeline.toml)."""
+    true = corpus / "true_pipeline.toml"
+    tau = load_pipeline(true).finger.lag_time_constant_s if true.is_file() else None
+    truth = "" if tau is None else f" (true {tau * 1e3:.0f} ms)"
+    if not lag["determined"]:
+        return f"lag not determined, left at {lag['value'] * 1e3:.0f} ms{truth}"
+    sd = float(lag["sd"] or 0.0)
+    if tau is not None and sd > 0:
+        truth = f" (true {tau * 1e3:.0f} ms, z {(lag['value'] - tau) / sd:+.1f})"
+    return f"lag {lag['value'] * 1e3:.0f} ± {sd * 1e3:.0f} ms{truth}"
 
 
 def _i(x: float) -> int:
