@@ -115,6 +115,12 @@ class EstimatorContext:
     #: per-phalanx ``kc_stiffening_per_nmm``, ``kc_stiffening_sd_per_nmm``).
     stiffening_per_link: tuple[FloatArray, FloatArray]
 
+    @property
+    def breaks_apart(self) -> bool:
+        """Whether the model's elastic joints leave their stops at different torques (the
+        breakaway second look then has a free curve to straighten)."""
+        return bool(self.free_ta_nmm[1] < self.ta_break_nmm - 1e-6)
+
     @classmethod
     def from_pipeline(cls, cfg: PipelineConfig) -> EstimatorContext:
         """The context of a pipeline: its finger (and lag), actuator and estimate settings."""
@@ -225,6 +231,11 @@ def _first_at_least(envelope: FloatArray, values: FloatArray) -> NDArray[np.int6
 def _first_reaching(envelope: FloatArray, value: float) -> int:
     """:func:`_first_at_least` of one value."""
     return int(envelope.searchsorted(value, side="left"))
+
+
+def detection_reach_nmm(cfg: EstimateConfig) -> float:
+    """The torque rise after a candidate instant that detection and its K_c window need."""
+    return max(cfg.kc_window_nmm, cfg.detect_window_nmm)
 
 
 def _scan_start(thf: FloatArray, theta_rad: float) -> int:
@@ -406,7 +417,7 @@ def _straightened(ctx: EstimatorContext, fm: ForwardMotion) -> ForwardMotion | N
     where the joints break away together (nothing to straighten).
     """
     fta, fth = ctx.free_ta_nmm, ctx.free_theta_rad
-    if fta.size <= 3:  # 0, one common breakaway, the 100 N·mm end
+    if not ctx.breaks_apart:
         return None
     tb, th_b = ctx.ta_break_nmm, ctx.theta_break_rad
     below = np.minimum(fm.tf, tb)
@@ -553,7 +564,7 @@ def _stiffness_scan(ctx: EstimatorContext, fm: ForwardMotion) -> StiffnessScan |
     k = np.arange(r0 + 3, m - 3, max(1, (m - r0) // 400), dtype=np.int64)
     if k.size == 0:
         return "too few samples in the closing"
-    reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+    reach = detection_reach_nmm(cfg)
     hi = np.minimum(_first_at_least(env, env[k] + reach), m)
     spans = [cfg.pre_window_nmm]
     if cfg.detect_pre_window_nmm > cfg.pre_window_nmm:
@@ -582,7 +593,7 @@ def _confirmed(ctx: EstimatorContext, fm: ForwardMotion, scan: StiffnessScan) ->
     cfg = ctx.settings
     env, k, z, passing = fm.env, scan.k, scan.z, scan.passing
     m = fm.thf.size
-    reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+    reach = detection_reach_nmm(cfg)
     tried: set[int] = set()
     for first in passing[:200]:
         run = passing[(passing >= first) & (env[k[passing]] <= env[k[first]] + reach)]

@@ -49,6 +49,7 @@ from softcontact.estimate.detect import (
     _measured_kc,
     _refine,
     _stiffness_scan,
+    detection_reach_nmm,
     estimate_finger,
 )
 from softcontact.estimate.fitting import hinge_scan
@@ -322,11 +323,10 @@ class OnlineEstimator:
         """T_a of the first breakaway look: where a contact at the first breakaway has the
         windows the look needs; inf where the model's joints break away together (the look
         has nothing to straighten)."""
-        ctx, cfg = self.ctx, self.ctx.settings
-        first = float(ctx.free_ta_nmm[1])
-        if first >= ctx.ta_break_nmm - 1e-6:
+        ctx = self.ctx
+        if not ctx.breaks_apart:
             return math.inf
-        return first + max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+        return float(ctx.free_ta_nmm[1]) + detection_reach_nmm(ctx.settings)
 
     def _breakaway_look(self, c: _Closing, i: int) -> None:
         """The offline second look (:func:`softcontact.estimate.detect._early_contact`) on
@@ -336,7 +336,7 @@ class OnlineEstimator:
         ctx, cfg = self.ctx, self.ctx.settings
         c.next_look_nmm = c.env_nmm + self.settings.breakaway_step_nmm
         margin = _BREAK_MARGIN_RAD * ctx.kt_nmm_per_rad
-        reach = max(cfg.kc_window_nmm, cfg.detect_window_nmm)
+        reach = detection_reach_nmm(cfg)
         if c.env_nmm > ctx.ta_break_nmm + margin + cfg.detect_pre_window_nmm + reach:
             c.next_look_nmm = math.inf  # the last look covering the whole span
         fm = self._forward(self._prefix(c, i))
