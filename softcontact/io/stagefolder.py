@@ -335,8 +335,12 @@ def _new_staging(parent: Path, target: str) -> Path:
             d.mkdir(mode=0o777 & ~_umask())
         except FileExistsError:
             continue
-        marker = {"pid": pid, "for": target}
-        (d / STAGING_MARKER).write_text(json.dumps(marker) + "\n", encoding="utf-8")
+        try:
+            marker = {"pid": pid, "for": target}
+            (d / STAGING_MARKER).write_text(json.dumps(marker) + "\n", encoding="utf-8")
+        except BaseException:
+            shutil.rmtree(d, ignore_errors=True)
+            raise
         return d
     raise OutputError(f"{parent}: cannot create a staging folder")  # pragma: no cover
 
@@ -397,20 +401,23 @@ def staged(out: Path) -> Iterator[Path]:
     whole. On any exception (an interrupt included) the staging folder is removed and
     ``out`` is left as it was. Call it under :func:`folder_lock` after :func:`check_ours`."""
     final = Path(os.path.abspath(out))
+    staging: Path | None = None
     try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        staging = _new_staging(final.parent, final.name)
-    except OSError as exc:
-        raise OutputError(f"{final}: cannot create output folder ({exc.strerror})") from None
-    try:
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            with _signals_held():  # a signal lands once ``staging`` is known, so it is removed
+                staging = _new_staging(final.parent, final.name)
+        except OSError as exc:
+            raise OutputError(f"{final}: cannot create output folder ({exc.strerror})") from None
         yield staging
         with _signals_held():
             check_interrupted()
             _publish(staging, final)
             _PUBLISHED.append(final)
     except BaseException:
-        with _signals_held():
-            shutil.rmtree(staging, ignore_errors=True)
+        if staging is not None:
+            with _signals_held():
+                shutil.rmtree(staging, ignore_errors=True)
         raise
 
 
@@ -450,24 +457,33 @@ def atomic_file(path: str | Path) -> Iterator[Path]:
     temporary file for the same ``path`` left by a process that is gone is removed first.
     """
     final = Path(path)
+    tmp: Path | None = None
     try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        clean_stale_tmp(final)
-        fd, tmp_name = tempfile.mkstemp(
-            prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=_tmp_suffix(final), dir=final.parent
-        )
-        os.close(fd)
-    except OSError as exc:
-        raise OutputError(f"{final}: cannot write ({exc.strerror})") from None
-    tmp = Path(tmp_name)
-    try:
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            clean_stale_tmp(final)
+            with _signals_held():  # a signal lands once ``tmp`` is known, so it is removed
+                tmp = _new_tmp(final)
+        except OSError as exc:
+            raise OutputError(f"{final}: cannot write ({exc.strerror})") from None
         yield tmp
         # mkstemp makes the file private (0600); give it the permissions of a normal file.
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, final)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise OutputError(f"{final}: cannot write ({exc.strerror})") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise
+
+
+def _new_tmp(final: Path) -> Path:
+    """A new empty temporary file beside ``final``, named for :func:`clean_stale_tmp`."""
+    fd, name = tempfile.mkstemp(
+        prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=_tmp_suffix(final), dir=final.parent
+    )
+    os.close(fd)
+    return Path(name)

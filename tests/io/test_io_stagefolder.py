@@ -201,3 +201,37 @@ def test_a_single_file_write_killed_outright_leaves_nothing_after_the_next_write
     assert out.read_text() == "whole"
     assert not left[0].exists()
     assert all(p.read_text() == "keep" for p in (mine, other, users))
+
+
+def _signal_inside(monkeypatch, module, name: str) -> None:
+    """Make ``module.name`` send this process a real SIGINT just after it has done its work:
+    the interrupt lands between the creation of a staging folder or temporary file and the
+    code that owns it."""
+    import signal
+
+    real = getattr(module, name)
+
+    def then_interrupted(*args, **kwargs):
+        got = real(*args, **kwargs)
+        signal.raise_signal(signal.SIGINT)
+        return got
+
+    monkeypatch.setattr(module, name, then_interrupted)
+
+
+def test_a_signal_while_the_staging_folder_is_made_leaves_nothing(tmp_path, monkeypatch):
+    import softcontact.io.stagefolder as sf
+
+    _signal_inside(monkeypatch, sf.json, "dumps")  # the marker is being written
+    with pytest.raises(KeyboardInterrupt), staged(tmp_path / "out"):
+        pytest.fail("the body must not run")  # pragma: no cover
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_signal_while_the_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch):
+    import softcontact.io.stagefolder as sf
+
+    _signal_inside(monkeypatch, sf.tempfile, "mkstemp")
+    with pytest.raises(KeyboardInterrupt), atomic_file(tmp_path / "a.json"):
+        pytest.fail("the body must not run")  # pragma: no cover
+    assert list(tmp_path.iterdir()) == []
