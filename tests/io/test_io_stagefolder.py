@@ -219,6 +219,17 @@ def _signal_inside(monkeypatch, module, name: str) -> None:
     monkeypatch.setattr(module, name, then_interrupted)
 
 
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler (KeyboardInterrupt), whatever an earlier test left."""
+    import signal
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+@pytest.mark.usefixtures("python_sigint")
 def test_a_signal_while_the_staging_folder_is_made_leaves_nothing(tmp_path, monkeypatch):
     import softcontact.io.stagefolder as sf
 
@@ -228,6 +239,7 @@ def test_a_signal_while_the_staging_folder_is_made_leaves_nothing(tmp_path, monk
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.usefixtures("python_sigint")
 def test_a_signal_while_the_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch):
     import softcontact.io.stagefolder as sf
 
