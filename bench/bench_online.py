@@ -81,7 +81,7 @@ def _window_close_s(ctx, df, est) -> float:
     s = ctx.settings
     base = _Window(s.kc_window_nmm)
     short = _measure_at(ctx, fm, k, base)
-    w = _longer_window(s, short.kc_nmm_per_rad < s.soft_kc_ratio * ctx.kt_nmm_per_rad)
+    w = _longer_window(ctx, fm, k, short)
     if w is not None and not _agrees(short, _measure_at(ctx, fm, k, w), w):
         w = None
     j = int(np.searchsorted(fm.env, fm.env[k] + (w or base).nmm))

@@ -18,6 +18,7 @@ import re
 import tomllib
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -206,14 +207,16 @@ class EstimateConfig:
     kc_window_soft_nmm: float = 3.0
     soft_kc_ratio: float = 3.5
     #: Longer K_c window (N·mm) for the other contacts (DIP range), used where it gives K_c a
-    #: smaller SD. The DIP keeps stiffening after contact, so its secant over this window
-    #: reads ``long_window_excess`` × the one over ``kc_window_nmm`` (the model's quasi-static
-    #: path: 1.07 ± 0.03 for 3 N·mm over objects of radius 4–25 mm, μ 0–0.6; docs/model.md
-    #: §7); K_c is that secant divided by the excess, with the excess's SD in its own. A
-    #: value ≤ ``kc_window_nmm`` switches it off.
-    kc_window_long_nmm: float = 3.0
-    long_window_excess: float = 1.07
-    long_window_excess_sd: float = 0.03
+    #: smaller SD (or what the closing has of it). The DIP keeps stiffening after contact,
+    #: so its secant over this window reads above the one over ``kc_window_nmm`` by an
+    #: excess the model's quasi-static contact path gives at the contact's torque
+    #: (1.07–1.21 for 5 N·mm on the nominal finger; docs/model.md §7); K_c is that secant
+    #: divided by the excess, with the excess's SD in its own: its spread over positions and
+    #: object sizes, and ``long_window_excess_sd`` (at the full window, in proportion below)
+    #: for what the frictionless path does not know: a sticking contact's excess differs by
+    #: up to ±0.1 (μ 0.3–0.6). A value ≤ ``kc_window_nmm`` switches it off.
+    kc_window_long_nmm: float = 5.0
+    long_window_excess_sd: float = 0.05
     #: ``secant``: the paper's ΔT_a/Δθ_a, a robust straight line over the window (reads a
     #: few % high on the DIP, whose stiffness keeps rising after contact). ``tangent``: the
     #: slope at the contact instant of a parabola joined to the preshaping line: unbiased,
@@ -461,7 +464,6 @@ RANGES: dict[str, Range] = {
     "estimate.kc_window_soft_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.soft_kc_ratio": Range(1e-3, 1000.0),
     "estimate.kc_window_long_nmm": Range(1e-3, 1000.0, "N·mm"),
-    "estimate.long_window_excess": Range(0.5, 2.0),
     "estimate.long_window_excess_sd": Range(0.0, 1.0),
     "estimate.detect_window_nmm": Range(1e-3, 1000.0, "N·mm"),
     "estimate.detect_pre_window_nmm": Range(1e-3, 1000.0, "N·mm"),
@@ -521,6 +523,12 @@ MAX_SIM_SAMPLES = 50_000_000
 # --------------------------------------------------------------------------------------
 
 _INTERNAL = {"source", "digest"}
+#: Keys earlier releases wrote that no longer mean anything: a file holding one still
+#: loads, with a warning naming the key (a pipeline file from ``calibrate`` keeps working).
+_RETIRED = {
+    "estimate.long_window_excess": "the DIP's stiffening over the long K_c window now comes "
+    "from the model at each contact's torque",
+}
 
 
 def load_pipeline(path: str | Path | None = None) -> PipelineConfig:
@@ -576,7 +584,11 @@ def _build(cls: type, table: Any, prefix: str, source: str) -> Any:
     hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in _INTERNAL}
     for key in table:
-        if key not in fields:
+        if key not in fields and _join(prefix, key) in _RETIRED:
+            why = _RETIRED[_join(prefix, key)]
+            msg = f"{source}: {_join(prefix, key)} is no longer used ({why}); ignored"
+            warnings.warn(msg, UserWarning, stacklevel=2)
+        elif key not in fields:
             raise ConfigError("unknown key", source=source, key=_join(prefix, key))
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():

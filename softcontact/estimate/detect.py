@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 
 from softcontact.config import PHALANGES, ActuatorConfig, EstimateConfig, PipelineConfig
 from softcontact.estimate.classify import KcTable, classify_kc
+from softcontact.estimate.excess import MAX_EXCESS, DipExcess
 from softcontact.estimate.fitting import (
     HingeFit,
     LineFit,
@@ -114,6 +115,8 @@ class EstimatorContext:
     #: Per link: the relative stiffening after contact per N·mm and its SD (the settings'
     #: per-phalanx ``kc_stiffening_per_nmm``, ``kc_stiffening_sd_per_nmm``).
     stiffening_per_link: tuple[FloatArray, FloatArray]
+    #: The DIP's excess over a longer K_c window, from the model (traced when first needed).
+    dip_excess: DipExcess
 
     @property
     def breaks_apart(self) -> bool:
@@ -172,6 +175,12 @@ class EstimatorContext:
             stiffening_per_link=tuple(
                 np.array([v[PHALANGES.index(p)] for p in model.phalanx], dtype=float)
                 for v in (settings.kc_stiffening_per_nmm, settings.kc_stiffening_sd_per_nmm)
+            ),
+            dip_excess=DipExcess(
+                model,
+                base_nmm=settings.kc_window_nmm,
+                full_nmm=settings.kc_window_long_nmm,
+                floor_sd=settings.long_window_excess_sd,
             ),
         )
 
@@ -743,9 +752,10 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     - A contact whose K_c is below ``soft_kc_ratio`` × the preshaping stiffness (an MCP or
       PIP contact: its stiffness barely rises after contact, so a longer secant adds little
       bias but averages far more noise) takes ``kc_window_soft_nmm`` as it is.
-    - Any other (the DIP range) takes ``kc_window_long_nmm`` divided by the DIP's known
-      stiffening over it (``long_window_excess`` ± its SD), and only where that makes the SD
-      smaller: in heavy current noise, not in light.
+    - Any other (the DIP range) takes ``kc_window_long_nmm`` (or what the closing has of
+      it) divided by the DIP's stiffening over it at the contact's torque (from the model's
+      contact path, :mod:`.excess`, ± its SD), and only where that makes the SD smaller: in
+      heavy current noise, not in light.
 
     The instant: K_c is measured again from the first and the last instant the change
     point's profile likelihood keeps within one standard error (:func:`_refine`); half their
@@ -758,7 +768,7 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     pre = _pre_contact(ctx, fm, cp.idx)  # the same for both windows at the instant
     meas, window = _measure_at(ctx, fm, cp.idx, base, pre), base
     if meas.outcome == "ok":
-        longer = _longer_window(cfg, meas.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad)
+        longer = _longer_window(ctx, fm, cp.idx, meas)
         if longer is not None:
             other = _measure_at(ctx, fm, cp.idx, longer, pre)
             if _agrees(meas, other, longer):
@@ -783,14 +793,51 @@ class _Window:
     excess_sd: float = 0.0
 
 
-def _longer_window(cfg: EstimateConfig, soft: bool) -> _Window | None:
-    """The longer window a contact may take (soft: MCP/PIP range), or None when off."""
-    w = (
-        _Window(cfg.kc_window_soft_nmm)
-        if soft
-        else _Window(cfg.kc_window_long_nmm, cfg.long_window_excess, cfg.long_window_excess_sd)
-    )
-    return w if w.nmm > cfg.kc_window_nmm else None
+def longer_window_nmm(cfg: EstimateConfig, soft: bool) -> float | None:
+    """The full length of the longer window a contact may take (soft: MCP/PIP range), or
+    None when it is off."""
+    nmm = cfg.kc_window_soft_nmm if soft else cfg.kc_window_long_nmm
+    return nmm if nmm > cfg.kc_window_nmm else None
+
+
+def window_room_nmm(fm: ForwardMotion, idx: int) -> float:
+    """The torque rise the closing has after forward sample ``idx``: to its peak, N·mm."""
+    return float(fm.env[-1] - fm.env[idx])
+
+
+def _longer_window(
+    ctx: EstimatorContext, fm: ForwardMotion, idx: int, short: ContactMeasurement
+) -> _Window | None:
+    """The longer window the contact measured at forward sample ``idx`` over the short
+    window (``short``) may take, or None.
+
+    An MCP/PIP-range contact takes ``kc_window_soft_nmm`` as it is. A DIP-range one takes
+    ``kc_window_long_nmm``, or what the closing has of it, with the DIP's excess over that
+    window at the contact's torque from the model's contact path (:mod:`.excess`)."""
+    cfg = ctx.settings
+    soft = short.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad
+    nmm = longer_window_nmm(cfg, soft)
+    if nmm is None or soft:
+        return None if nmm is None else _Window(nmm)
+    nmm = min(nmm, window_room_nmm(fm, idx))
+    if nmm <= cfg.kc_window_nmm or not _may_be_more_precise(ctx, fm, idx, nmm, short):
+        return None
+    excess, sd = ctx.dip_excess.at(float(fm.env[idx]), nmm)
+    return _Window(nmm, excess, sd) if math.isfinite(excess) else None
+
+
+def _may_be_more_precise(
+    ctx: EstimatorContext, fm: ForwardMotion, idx: int, nmm: float, short: ContactMeasurement
+) -> bool:
+    """Whether a DIP window of ``nmm`` could give K_c a smaller SD than ``short`` whatever
+    its excess (at most ``MAX_EXCESS``): the model's paths are traced only then."""
+    raw = _measure_contact(ctx, fm, idx, nmm)
+    if raw.outcome != "ok":
+        return False
+    cfg = ctx.settings
+    share = (nmm - cfg.kc_window_nmm) / (cfg.kc_window_long_nmm - cfg.kc_window_nmm)
+    floor = raw.kc_nmm_per_rad * share * cfg.long_window_excess_sd / MAX_EXCESS
+    return math.hypot(raw.kc_sd_nmm_per_rad, floor) / MAX_EXCESS < short.kc_sd_nmm_per_rad
 
 
 def _measure_at(

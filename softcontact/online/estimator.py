@@ -44,13 +44,13 @@ from softcontact.estimate.detect import (
     _fill_contact,
     _first_contact,
     _forward_motion,
-    _longer_window,
     _measure_contact,
     _measured_kc,
     _refine,
     _stiffness_scan,
     detection_reach_nmm,
     estimate_finger,
+    longer_window_nmm,
 )
 from softcontact.estimate.fitting import hinge_scan
 from softcontact.estimate.segment import _rest_middle
@@ -419,12 +419,12 @@ class OnlineEstimator:
             return True
         k = min(int(np.searchsorted(fm.tt, est.t_contact_s)), fm.thf.size - 1)
         short = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
-        longer = _longer_window(
+        nmm = longer_window_nmm(
             cfg, short.kc_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
         )
-        if longer is None:
+        if nmm is None:
             return True
-        return _measure_contact(self.ctx, fm, k, longer.nmm).outcome != "too_short"
+        return _measure_contact(self.ctx, fm, k, nmm).outcome != "too_short"
 
     def _final(self, i: int) -> None:
         """The closing ends (release or end of stream): its estimate on everything it had."""

@@ -512,3 +512,17 @@ def test_default_pipeline_ships_inside_the_package():
     if repo_copy.exists():
         assert repo_copy.resolve() == DEFAULT_PIPELINE.resolve()
     assert load_pipeline().name == "dr_hand_index"
+
+
+def test_a_retired_key_loads_with_a_warning_naming_it(tmp_path: Path) -> None:
+    """A pipeline file of an earlier release (its ``calibrate`` output, say) still loads:
+    a key that no longer means anything is ignored, with a warning naming file and key;
+    every other value is the file's."""
+    data = mutate(_set("estimate.long_window_excess", 1.07))
+    data["estimate"]["kc_window_long_nmm"] = 3.0
+    p = write(tmp_path, data, "old.toml")
+    with pytest.warns(UserWarning, match=r"old\.toml: estimate\.long_window_excess is no longer"):
+        cfg = load_pipeline(p)
+    assert cfg.estimate.kc_window_long_nmm == 3.0
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_pipeline(write(tmp_path, mutate(_set("estimate.long_window_excesses", 1.0))))

@@ -528,19 +528,26 @@ def place_object(f: Finger, link: int, fraction: float, ta_contact: float, radiu
     return None if np.any(others < 0.2) else center
 
 
-def engine_kc(engine: Engine, ta_contact: float, span: float = 1.5, step: float = 0.05):
-    """The engine's own quasi-static dT_a/dθ_a after contact (no lag): the secant over
-    ``span`` N·mm from ``ta_contact`` and the tangent over its first ``step``; the
-    continuation carries the friction state."""
+def engine_path(engine: Engine, ta_contact: float, span: float, step: float = 0.05):
+    """The engine's own quasi-static path after contact (no lag): T_a from one ``step``
+    before ``ta_contact`` to ``span`` N·mm after it, and θ_a there; the continuation
+    carries the friction state."""
     eng = replace(engine, finger=replace(engine.finger, tau=0.0))
     f = eng.finger
     fr = Friction.none(f.n)
     th = f.free_static(np.array([ta_contact - step]))[0]
+    tas = ta_contact + np.arange(-step, span + step / 2, step)
     ths = []
-    for T in ta_contact + np.arange(-step, span + step / 2, step):
+    for T in tas:
         th, _, fr, _, _ = eng.step(th, 1.0, fr, ta=T, guess=(th, T))
         ths.append(th @ f.X)
-    ths = np.array(ths)
+    return tas, np.array(ths)
+
+
+def engine_kc(engine: Engine, ta_contact: float, span: float = 1.5, step: float = 0.05):
+    """The engine's own quasi-static dT_a/dθ_a after contact (no lag): the secant over
+    ``span`` N·mm from ``ta_contact`` and the tangent over its first ``step``."""
+    _, ths = engine_path(engine, ta_contact, span, step)
     return span / (ths[-1] - ths[1]), step / (ths[2] - ths[1])
 
 

@@ -44,10 +44,15 @@ def test_known_closing_contact_soon_after_the_true_instant(link, fraction, drive
 
 
 def test_classified_before_the_closing_ends():
-    """The class is known while the finger still closes: before θ_a's maximum."""
-    t, cur, phi, _ = closing(7, 0.8, "ramp")
+    """The class is known while the finger still closes, before θ_a's maximum: as soon as
+    the longest K_c window the offline estimate may take is complete (5 N·mm for a DIP
+    contact: 1.25 s of the ramp, to within 0.1 s, the time the filtered, noisy torque the
+    estimator sees may take beyond the true one)."""
+    t, cur, phi, truth = closing(7, 0.8, "ramp")
     cls = next(e for e in online(t, cur, phi) if e.kind == "classified")
-    assert cls.emitted_at_s < t[int(np.argmax(phi))] - 0.5
+    assert cls.emitted_at_s < t[int(np.argmax(phi))]
+    window_s = CFG.estimate.kc_window_long_nmm / CFG.simulate.ramp_rate_nmm_per_s
+    assert cls.emitted_at_s - truth.t_contact_s <= window_s + 0.1
 
 
 @pytest.mark.parametrize("drive", ["ramp", "servo"])
