@@ -820,24 +820,23 @@ def _longer_window(
     if nmm is None or soft:
         return None if nmm is None else _Window(nmm)
     nmm = min(nmm, window_room_nmm(fm, idx))
-    if nmm <= cfg.kc_window_nmm or not _may_be_more_precise(ctx, fm, idx, nmm, short):
+    if nmm <= cfg.kc_window_nmm or not long_window_may_win(cfg, short, nmm):
         return None
     excess, sd = ctx.dip_excess.at(float(fm.env[idx]), nmm)
     return _Window(nmm, excess, sd) if math.isfinite(excess) else None
 
 
-def _may_be_more_precise(
-    ctx: EstimatorContext, fm: ForwardMotion, idx: int, nmm: float, short: ContactMeasurement
-) -> bool:
-    """Whether a DIP window of ``nmm`` could give K_c a smaller SD than ``short`` whatever
-    its excess (at most ``MAX_EXCESS``): the model's paths are traced only then."""
-    raw = _measure_contact(ctx, fm, idx, nmm)
-    if raw.outcome != "ok":
-        return False
-    cfg = ctx.settings
-    share = (nmm - cfg.kc_window_nmm) / (cfg.kc_window_long_nmm - cfg.kc_window_nmm)
-    floor = raw.kc_nmm_per_rad * share * cfg.long_window_excess_sd / MAX_EXCESS
-    return math.hypot(raw.kc_sd_nmm_per_rad, floor) / MAX_EXCESS < short.kc_sd_nmm_per_rad
+def long_window_may_win(cfg: EstimateConfig, short: ContactMeasurement, nmm: float) -> bool:
+    """Whether a DIP window of ``nmm`` could give K_c a smaller SD than the short window's
+    measurement ``short``, judged from ``short`` alone (so the online estimator knows it
+    once the short window is complete): the longer fit's SD is the short one's scaled as
+    white noise scales it, (``kc_window_nmm``/``nmm``)^1.5, and the excess, at most
+    ``MAX_EXCESS``, carries at least ``long_window_excess_sd`` (in proportion). Only then
+    are the model's paths traced and the long window measured."""
+    base, full = cfg.kc_window_nmm, cfg.kc_window_long_nmm
+    fit = short.kc_sd_nmm_per_rad * (base / nmm) ** 1.5
+    floor = short.kc_nmm_per_rad * (nmm - base) / (full - base) * cfg.long_window_excess_sd
+    return math.hypot(fit, floor / MAX_EXCESS) / MAX_EXCESS < short.kc_sd_nmm_per_rad
 
 
 def _measure_at(

@@ -40,9 +40,10 @@ GRID_NMM = 2.0
 STEP_NMM = 1.0
 #: Points of the line fits along a path.
 _POINTS = 60
-#: No DIP window's excess is above this (1.07–1.21 over 5 N·mm on the nominal finger): a
-#: bound that lets the estimator skip the paths where the long window cannot win.
-MAX_EXCESS = 1.5
+#: No DIP window's excess is above this (1.0–1.21 over 5 N·mm on the nominal finger's
+#: frictionless paths, up to 0.12 more where a sticking contact slips inside the window):
+#: a bound that lets the estimator skip the long window where it cannot win.
+MAX_EXCESS = 1.35
 
 
 def _secant(path, tc: float, rise_nmm: float) -> float:

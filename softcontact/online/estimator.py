@@ -50,6 +50,7 @@ from softcontact.estimate.detect import (
     _stiffness_scan,
     detection_reach_nmm,
     estimate_finger,
+    long_window_may_win,
     longer_window_nmm,
 )
 from softcontact.estimate.fitting import hinge_scan
@@ -377,11 +378,11 @@ class OnlineEstimator:
             est = self._measured_at_contact(c, arrays)
             if est is None:
                 return
-        if not stopped and not self._window_final(est, arrays):
-            # The longer window of an MCP/PIP-range contact: look again once it is there.
+        need = 0.0 if stopped else self._rise_still_needed(est, arrays)
+        if need > 0.0:
+            # The contact's longer window: look again once it is there.
             c.attempts -= 1
-            cfg = self.ctx.settings
-            c.next_try_nmm = c.contact_env_nmm + max(cfg.kc_window_soft_nmm, cfg.kc_window_long_nmm)
+            c.next_try_nmm = c.contact_env_nmm + need
             return
         self._classified(c, i, est)
 
@@ -409,22 +410,23 @@ class OnlineEstimator:
         _fill_contact(est, self.ctx, fm, meas)
         return est
 
-    def _window_final(self, est: FingerEstimate, arrays: tuple[np.ndarray, ...]) -> bool:
-        """Whether more samples could change the K_c window: the offline measurement takes
-        a longer window (MCP/PIP range, or DIP range in heavy noise) once the closing has
-        it, so the class is final once that window is complete."""
+    def _rise_still_needed(self, est: FingerEstimate, arrays: tuple[np.ndarray, ...]) -> float:
+        """0 when more samples cannot change the K_c window, else the torque rise past the
+        contact (N·mm) after which they cannot: the offline measurement takes a longer
+        window (3 N·mm in the MCP/PIP range, 5 N·mm in the DIP range where it may give a
+        smaller SD, which the short window tells) once the closing has it, so the class is
+        final once that window is complete."""
         cfg = self.ctx.settings
         fm = self._forward(arrays)
         if fm is None:
-            return True
+            return 0.0
         k = min(int(np.searchsorted(fm.tt, est.t_contact_s)), fm.thf.size - 1)
         short = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
-        nmm = longer_window_nmm(
-            cfg, short.kc_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
-        )
-        if nmm is None:
-            return True
-        return _measure_contact(self.ctx, fm, k, nmm).outcome != "too_short"
+        soft = short.kc_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
+        nmm = longer_window_nmm(cfg, soft)
+        if nmm is None or not (soft or long_window_may_win(cfg, short, nmm)):
+            return 0.0
+        return nmm if _measure_contact(self.ctx, fm, k, nmm).outcome == "too_short" else 0.0
 
     def _final(self, i: int) -> None:
         """The closing ends (release or end of stream): its estimate on everything it had."""
