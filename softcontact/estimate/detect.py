@@ -817,25 +817,26 @@ def _longer_window(
     cfg = ctx.settings
     soft = short.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad
     nmm = longer_window_nmm(cfg, soft)
-    if nmm is None or soft:
-        return None if nmm is None else _Window(nmm)
+    if nmm is None:
+        return None
+    if soft:
+        return _Window(nmm)
     nmm = min(nmm, window_room_nmm(fm, idx))
-    if nmm <= cfg.kc_window_nmm or not long_window_may_win(cfg, short, nmm):
+    if nmm <= cfg.kc_window_nmm or not long_window_may_win(ctx, short, nmm):
         return None
     excess, sd = ctx.dip_excess.at(float(fm.env[idx]), nmm)
     return _Window(nmm, excess, sd) if math.isfinite(excess) else None
 
 
-def long_window_may_win(cfg: EstimateConfig, short: ContactMeasurement, nmm: float) -> bool:
+def long_window_may_win(ctx: EstimatorContext, short: ContactMeasurement, nmm: float) -> bool:
     """Whether a DIP window of ``nmm`` could give K_c a smaller SD than the short window's
     measurement ``short``, judged from ``short`` alone (so the online estimator knows it
     once the short window is complete): the longer fit's SD is the short one's scaled as
     white noise scales it, (``kc_window_nmm``/``nmm``)^1.5, and the excess, at most
-    ``MAX_EXCESS``, carries at least ``long_window_excess_sd`` (in proportion). Only then
+    ``MAX_EXCESS``, carries at least its model-error part (``DipExcess.floor_sd_at``). Only then
     are the model's paths traced and the long window measured."""
-    base, full = cfg.kc_window_nmm, cfg.kc_window_long_nmm
-    fit = short.kc_sd_nmm_per_rad * (base / nmm) ** 1.5
-    floor = short.kc_nmm_per_rad * (nmm - base) / (full - base) * cfg.long_window_excess_sd
+    fit = short.kc_sd_nmm_per_rad * (ctx.settings.kc_window_nmm / nmm) ** 1.5
+    floor = short.kc_nmm_per_rad * ctx.dip_excess.floor_sd_at(nmm)
     return math.hypot(fit, floor / MAX_EXCESS) / MAX_EXCESS < short.kc_sd_nmm_per_rad
 
 

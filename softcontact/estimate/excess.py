@@ -74,8 +74,13 @@ class DipExcess:
             a = b = a if math.isfinite(a[0]) else b
         mean = (1.0 - w) * a[0] + w * b[0]
         spread = (1.0 - w) * a[1] + w * b[1]
+        return mean, math.hypot(spread, self.floor_sd_at(window_nmm))
+
+    def floor_sd_at(self, window_nmm: float) -> float:
+        """The model-error part of the excess's SD over a window of ``window_nmm``:
+        ``floor_sd`` at the full window, in proportion to the extension below it."""
         share = (window_nmm - self.base_nmm) / max(self.full_nmm - self.base_nmm, 1e-9)
-        return mean, math.hypot(spread, share * self.floor_sd)
+        return share * self.floor_sd
 
     def _stats(self, k: int, window_nmm: float) -> tuple[float, float]:
         tc = k * GRID_NMM

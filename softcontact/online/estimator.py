@@ -424,7 +424,7 @@ class OnlineEstimator:
         short = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
         soft = short.kc_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
         nmm = longer_window_nmm(cfg, soft)
-        if nmm is None or not (soft or long_window_may_win(cfg, short, nmm)):
+        if nmm is None or not (soft or long_window_may_win(self.ctx, short, nmm)):
             return 0.0
         return nmm if _measure_contact(self.ctx, fm, k, nmm).outcome == "too_short" else 0.0
 
