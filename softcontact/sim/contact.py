@@ -60,6 +60,7 @@ __all__ = [
     "palmar_gaps",
     "place_object",
     "trace_contact",
+    "trace_single_contact",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -68,6 +69,7 @@ _FD_EPS = 1e-6  # rad, central-difference step of the gap Hessian
 _TOL_RES = 1e-10  # Newton tolerance (N·mm and mm)
 _TOL_EVENT = 1e-9  # sign tolerance of forces (N), gaps (mm), reactions (N·mm), angles (rad)
 _EVENT_DT = 1e-6  # N·mm, precision of an event's torque
+_TOL_CHORD = 1e-8  # chord-iteration tolerance of trace_single_contact (θ to ~1e-9 rad)
 
 
 @dataclass(frozen=True)
@@ -509,6 +511,198 @@ def _path_from_nodes(sv: _Solver, nodes: list[_State]) -> ContactPath:
         tangent_mm=tangent,
         in_contact=active,
         residual=res,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# One contact, sliding or sticking (the link rolls on the circle without slipping)
+# --------------------------------------------------------------------------------------
+
+
+def _rolling_geometry(
+    model: FingerModel, theta: FloatArray, obj: CircleObject, i: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """For (..., n) configurations and link index i: the signed gap g of the circle to the
+    link's palmar line (g = (O − a)·n − R, a the line's start, n its palmar normal), the
+    tangent point's position s = (O − a)·u along it, the link's absolute angle α, and
+    ∂g/∂θ, ∂s/∂θ (..., n; zero for joints beyond i). Flexing joint k by dθ moves a point
+    r by dθ·(r_y, −r_x) about joint k and turns u into n and n into −u."""
+    alpha = absolute_angles(theta)[..., i]
+    u = np.stack([np.sin(alpha), np.cos(alpha)], axis=-1)
+    nv = np.stack([np.cos(alpha), -np.sin(alpha)], axis=-1)
+    P = joint_positions(model, theta)[..., : i + 1, :]  # joints 1..i+1
+    start = P[..., i, :] + model.half_thickness_mm * nv
+    rel = np.asarray(obj.center_mm, dtype=float) - start
+    s = (rel * u).sum(-1)
+    r = start[..., None, :] - P  # (..., i+1, 2)
+    # ∂a/∂θ_k = (r_y, −r_x); its components along u and n:
+    da_u = r[..., 1] * u[..., None, 0] - r[..., 0] * u[..., None, 1]
+    da_n = r[..., 1] * nv[..., None, 0] - r[..., 0] * nv[..., None, 1]
+    grads = np.zeros((2, *theta.shape))
+    grads[0, ..., : i + 1] = -da_n - s[..., None]
+    grads[1, ..., : i + 1] = -da_u + (rel * nv).sum(-1)[..., None]
+    return (rel * nv).sum(-1) - obj.radius_mm, s, alpha, grads[0], grads[1]
+
+
+def trace_single_contact(
+    model: FingerModel,
+    obj: CircleObject,
+    *,
+    link: int,
+    ta_start_nmm: float,
+    ta_end_nmm: float,
+    sticking: bool,
+    step_nmm: float = 1.0,
+    stop_at_event: bool = False,
+) -> ContactPath:
+    """Continuation of one first contact from T_c to ``ta_end_nmm``, sliding or sticking,
+    while nothing else happens (no event: the estimator's K_c windows). With
+    ``stop_at_event`` the path ends at the last node before an event instead of raising.
+
+    A *sliding* (frictionless) contact keeps only the gap g(θ) = 0 of the link's palmar
+    line to the circle, as :func:`trace_contact` does. A *sticking* one rolls on the circle
+    without slipping: the contact point travels R·dα along the circle and the same along
+    the line, so the tangent point's position s along the link also obeys
+    h(θ) = s − s_c − R·(α_i − α_i,c) = 0 (α_i the link's absolute angle; c: at contact).
+    Both constraints are holonomic, so the normal and friction forces are their
+    multipliers:
+
+        K(θ + θ_0) − T_a X − f_n ∇g − f_t ∇h = 0,   g = 0   (and h = 0 when sticking),
+
+    solved by Newton for the compliant joints (those held on their stop at T_c stay there)
+    and the forces, each node predicted from the last one's tangent. At contact ∇g is −Γ
+    and ∇h is −Γ^t, the rows of docs/model.md §5, for every R: the path starts with the
+    first-contact K_c of its mode; R = 0 holds the material point itself (an edge). The
+    friction a sticking contact needs is not checked: which contacts can stick is the
+    caller's question.
+
+    Raises
+    ------
+    ModelError
+        On an event: the normal force turns to a pull, a joint returns to its stop, the
+        contact runs off the link, another link touches; or if Newton does not converge.
+    """
+    if ta_end_nmm < ta_start_nmm:
+        raise ModelError(f"end torque {ta_end_nmm} below the contact torque {ta_start_nmm}")
+    sys_ = _OneContact(model, obj, model.link_index(link), sticking, ta_start_nmm)
+    z = sys_.start()
+    nodes = [(ta_start_nmm, z)]
+    n_steps = max(int(np.ceil((ta_end_nmm - ta_start_nmm) / step_nmm - 1e-9)), 0)
+    jac = sys_.jacobian(z)
+    for ta in np.linspace(ta_start_nmm, ta_end_nmm, n_steps + 1)[1:]:
+        t_prev, z_prev = nodes[-1]
+        z = z_prev + np.linalg.solve(jac, sys_.rhs) * (ta - t_prev)  # the last node's tangent
+        jac = sys_.jacobian(z)  # chord iterations: one Jacobian per node
+        for _ in range(30):
+            res = sys_.residual(z, ta)
+            if np.max(np.abs(res)) < _TOL_CHORD:
+                break
+            z = z - np.linalg.solve(jac, res)
+        else:
+            raise ModelError(f"contact on link {link}: no convergence at T_a {ta:.4f} N·mm")
+        try:
+            sys_.check(z, f"contact on link {link} at T_a {ta:.4f} N·mm")
+        except ModelError:
+            if stop_at_event:
+                break
+            raise
+        nodes.append((float(ta), z))
+    return sys_.path(nodes)
+
+
+class _OneContact:
+    """The equations of :func:`trace_single_contact` in z = (θ of the compliant joints,
+    f_n[, f_t]): residual, Jacobian (the constraint Hessians by central differences of
+    their analytic gradients), event checks and the path."""
+
+    def __init__(self, model, obj, i, sticking, ta_start):
+        self.m, self.obj, self.i = model, obj, i
+        self.th = joint_angles(model, ta_start)
+        self.free = np.flatnonzero(~model.elastic | (self.th > 0.0))
+        _, self.s_c, self.a_c, _, _ = _rolling_geometry(model, self.th, obj, i)
+        self.nf, self.nc = self.free.size, 2 if sticking else 1
+        self.below = np.arange(model.n_joints) <= i
+        self.rhs = np.zeros(self.nf + self.nc)
+        self.rhs[: self.nf] = model.transmission[self.free]
+
+    def start(self) -> FloatArray:
+        return np.concatenate([self.th[self.free], np.zeros(self.nc)])
+
+    def _theta(self, z: FloatArray, perturb: bool) -> FloatArray:
+        nf = self.nf
+        theta = np.repeat(self.th[None, :], 2 * nf + 1 if perturb else 1, axis=0)
+        theta[:, self.free] = z[:nf]
+        if perturb:
+            theta[1 + np.arange(nf), self.free] += _FD_EPS
+            theta[1 + nf + np.arange(nf), self.free] -= _FD_EPS
+        return theta
+
+    def _parts(self, z: FloatArray, perturb: bool):
+        theta = self._theta(z, perturb)
+        g, s, a, dg, ds = _rolling_geometry(self.m, theta, self.obj, self.i)
+        rows = np.stack([dg, ds - self.obj.radius_mm * self.below][: self.nc])  # ∇g, ∇h
+        grad = -np.einsum("c,cbn->bn", z[self.nf :], rows)  # the contact's part of ∂U/∂θ
+        gaps = [g[0], s[0] - self.s_c - self.obj.radius_mm * (a[0] - self.a_c)][: self.nc]
+        return theta, rows, grad, gaps
+
+    def residual(self, z: FloatArray, ta: float) -> FloatArray:
+        theta, _, grad, gaps = self._parts(z, perturb=False)
+        m = self.m
+        r = m.stiffness_nmm_per_rad * (theta[0] + m.preload_rad) - ta * m.transmission
+        return np.concatenate([(r + grad[0])[self.free], gaps])
+
+    def jacobian(self, z: FloatArray) -> FloatArray:
+        _, rows, grad, _ = self._parts(z, perturb=True)
+        nf, nc, free = self.nf, self.nc, self.free
+        jac = np.zeros((nf + nc, nf + nc))
+        hess = (grad[1 : 1 + nf] - grad[1 + nf :]) / (2 * _FD_EPS)  # (nf, n)
+        jac[:nf, :nf] = np.diag(self.m.stiffness_nmm_per_rad[free]) + hess[:, free].T
+        jac[:nf, nf:] = -rows[:, 0, free].T
+        jac[nf:, :nf] = rows[:, 0, free]
+        return jac
+
+    def check(self, z: FloatArray, where: str) -> None:
+        _check_single(self.m, self.th, self.free, z, self.obj, self.i, where)
+
+    def path(self, nodes) -> ContactPath:
+        return _single_path(self.m, self.th, self.free, nodes, self.obj, self.i)
+
+
+def _check_single(model, th, free, z, obj, i, where: str) -> None:
+    """The contact is still the only one: pushing, off the stops, on the link."""
+    nf = free.size
+    theta = th.copy()
+    theta[free] = z[:nf]
+    gaps = palmar_gaps(model, theta, obj)[0]
+    if z[nf] < -_TOL_EVENT:
+        raise ModelError(f"{where}: the normal force turns to a pull")
+    if np.any(model.elastic & (theta < -_TOL_EVENT)):
+        raise ModelError(f"{where}: a joint returns to its stop")
+    if not 0.0 < _rolling_geometry(model, theta, obj, i)[1] < model.link_length_mm[i]:
+        raise ModelError(f"{where}: the contact runs off the link")
+    if np.any(np.delete(gaps, i) < 0.0):
+        raise ModelError(f"{where}: another link touches the object")
+
+
+def _single_path(model, th, free, nodes, obj, i) -> ContactPath:
+    nf, n = free.size, model.n_joints
+    theta = np.repeat(th[None, :], len(nodes), axis=0)
+    force = np.zeros((len(nodes), n))
+    for k, (_, z) in enumerate(nodes):
+        theta[k, free] = z[:nf]
+        force[k, i] = z[nf]
+    tangent = np.zeros((len(nodes), n))
+    tangent[:, i] = _rolling_geometry(model, theta, obj, i)[1]
+    in_contact = np.zeros((len(nodes), n), dtype=bool)
+    in_contact[:, i] = True
+    return ContactPath(
+        ta_nmm=np.array([t for t, _ in nodes]),
+        theta_rad=theta,
+        theta_a_rad=theta @ model.transmission,
+        force_n=force,
+        tangent_mm=tangent,
+        in_contact=in_contact,
+        residual=np.zeros(len(nodes)),
     )
 
 
