@@ -14,8 +14,9 @@ emitted that offline does not confirm; phalanx and DIP A/B agreement where both 
 median ``contact`` latency (``emitted_at_s`` − the simulator's true contact time) and the
 median error of the instant it names (its ``t_s``);
 ``classified`` latency after the K_c window closes (the sample where offline's torque rise
-over its contact instant reaches the window it measured K_c over: 1.5 N·mm, or 3 N·mm where
-it takes the longer window); the per-sample cost with 1 and with 100 samples per update.
+over its contact instant reaches the longest window it measured over: 1.5 N·mm, 3 N·mm
+where it takes the soft window, 5 N·mm or what the closing has for a DIP-range contact's
+path shape); the per-sample cost with 1 and with 100 samples per update.
 
     python bench/bench_online.py [--quick] [--n 200]
 """
@@ -44,6 +45,7 @@ from softcontact.estimate.detect import (  # noqa: E402
     _longer_window,
     _measure_at,
     _Window,
+    path_shape_window_nmm,
 )
 from softcontact.online import OnlineEstimator  # noqa: E402
 from softcontact.signal.actuation import actuation_table  # noqa: E402
@@ -70,9 +72,9 @@ def _draw(rng: np.random.Generator) -> dict:
 
 
 def _window_close_s(ctx, df, est) -> float:
-    """When the K_c window offline measured its K_c over closes: the sample where its
-    torque rise over the contact instant reaches the window (the longer one where
-    :func:`_measured_kc` takes it)."""
+    """When the longest window offline measured over closes: the sample where its torque
+    rise over the contact instant reaches the window (the longer one where
+    :func:`_measured_kc` takes it, the path shape's for a DIP-range contact)."""
     t, cur, phi = (df[c].to_numpy() for c in ("t_s", "current_a", "motor_position_rad"))
     th, ta, d = (df[c].to_numpy() for c in ("theta_a_rad", "ta_nmm", "direction"))
     i0, i_end, th_raw = _closing_span(ctx, phi, th)
@@ -84,7 +86,8 @@ def _window_close_s(ctx, df, est) -> float:
     w = _longer_window(ctx, fm, k, short)
     if w is not None and not _agrees(short, _measure_at(ctx, fm, k, w), w):
         w = None
-    j = int(np.searchsorted(fm.env, fm.env[k] + (w or base).nmm))
+    nmm = max((w or base).nmm, path_shape_window_nmm(ctx, fm, k, short) or 0.0)
+    j = int(np.searchsorted(fm.env, fm.env[k] + nmm))
     return float(fm.tt[j]) if j < fm.tt.size else float("nan")
 
 

@@ -44,7 +44,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from softcontact.config import PHALANGES
 from softcontact.errors import ModelError
@@ -62,6 +62,7 @@ __all__ = [
     "MODES",
     "Classification",
     "KcTable",
+    "PathRatio",
     "classify_kc",
     "model_kc_grid",
     "model_sticking_grid",
@@ -99,6 +100,28 @@ class Classification:
     contact_mode: str = "sliding"
     #: Posterior probability of the sticking hypothesis (0 when it was not considered).
     p_sticking: float = 0.0
+
+
+@dataclass(frozen=True)
+class PathRatio:
+    """A longer look at the path after contact (docs/model.md §7): the secant over a longer
+    window, ``long_kc`` ± ``long_kc_sd`` (N·mm/rad), and its ratio to the K_c window's,
+    ``ratio`` ± ``ratio_sd`` (the two fits' errors are independent: the ratio's is the
+    short window's error beyond the long one's), with the ratio each hypothesis predicts,
+    sliding and sticking ((n_links,) or (n_links, nf), each with its SD).
+
+    A sticking contact's secants barely rise after contact (about 1.06 from 1.5 to 5 N·mm
+    on the DIP), a sliding one's rise by 1.15–1.25: the ratio tells them apart where K_c
+    alone cannot (a sticking contact at A reads the K_c of a sliding one at B)."""
+
+    long_kc: float
+    long_kc_sd: float
+    ratio: float
+    ratio_sd: float
+    sliding: ArrayLike
+    sliding_sd: ArrayLike
+    sticking: ArrayLike
+    sticking_sd: ArrayLike
 
 
 def model_kc_grid(
@@ -341,6 +364,35 @@ class KcTable:
 # --------------------------------------------------------------------------------------
 
 
+def _path_loglik(
+    r: PathRatio, kc_grid: FloatArray, rel_var: FloatArray, sticks: NDArray[np.bool_], dof: float
+) -> FloatArray:
+    """Log-likelihood of the longer secant and of the ratio under each hypothesis."""
+    pred = _per_hypothesis(r.sliding, r.sticking, sticks)
+    pred_sd = _per_hypothesis(r.sliding_sd, r.sticking_sd, sticks)
+    long_pred = kc_grid * pred
+    long_sd = np.sqrt(r.long_kc_sd**2 + (rel_var + (pred_sd / pred) ** 2) * long_pred**2)
+    ratio_sd = np.sqrt(r.ratio_sd**2 + pred_sd**2)
+    return log_likelihood((r.long_kc - long_pred) / long_sd, long_sd, dof) + log_likelihood(
+        (r.ratio - pred) / ratio_sd, ratio_sd, dof
+    )
+
+
+def _per_hypothesis(
+    sliding: ArrayLike, sticking: ArrayLike | None, sticks: NDArray[np.bool_]
+) -> FloatArray:
+    """(n_modes, n_links, nf) of a per-link (n_links,) or per-point (n_links, nf) quantity
+    given for sliding and for sticking contacts, each hypothesis taking its own."""
+
+    def points(a: ArrayLike) -> FloatArray:
+        a = np.asarray(a, dtype=float)
+        return a[:, None] if a.ndim == 1 else a
+
+    slide = points(sliding)
+    stick = slide if sticking is None else points(sticking)
+    return np.where(sticks, stick[None], slide[None])
+
+
 def _mode_grids(
     model: FingerModel,
     ta_nmm: float,
@@ -548,6 +600,9 @@ def classify_kc(
     friction_prior: Sequence[float] = (),
     kc_excess: NDArray[np.float64] | None = None,
     kc_excess_sd: NDArray[np.float64] | None = None,
+    kc_excess_sticking: NDArray[np.float64] | None = None,
+    kc_excess_sticking_sd: NDArray[np.float64] | None = None,
+    path_ratio: PathRatio | None = None,
 ) -> Classification:
     """Posterior over contact modes, phalanges, best link and fraction for a measured K_c.
 
@@ -574,9 +629,19 @@ def classify_kc(
         slipping on the friction-cone edge elsewhere. ``p_sticking`` is then the posterior
         mass of the sticking points.
     friction_prior : prior weight of each friction hypothesis (normalised; empty: equal).
-    kc_excess, kc_excess_sd : (n_links,) what the measured K_c reads over the model's
-        first-contact K_c on each link, and that ratio's SD: a secant over a window after
-        contact takes in the stiffening that follows it (docs/model.md §7). Default: 1, 0.
+    kc_excess, kc_excess_sd : (n_links,) or (n_links, nf) what the measured K_c reads over
+        the model's first-contact K_c on each link (and position), and that ratio's SD: a
+        secant over a window after contact takes in the stiffening that follows it
+        (docs/model.md §7). Default: 1, 0.
+    kc_excess_sticking, kc_excess_sticking_sd : the same for the sticking hypotheses
+        (default: ``kc_excess``, ``kc_excess_sd``).
+    path_ratio : a longer window's secant and its ratio to the K_c one, with each
+        hypothesis's ratio. When given and K_c names the DIP, the position, DIP A/B and
+        mode are weighed with the likelihood of the longer secant (predicted as the
+        hypothesis's K_c times its ratio) and of the ratio, two independent measurements,
+        over the DIP's hypotheses (the path is modelled on the last link only); the
+        phalanx probabilities are K_c's, and the reported model K_c stays the K_c
+        window's.
     """
     fr = DEFAULT_FRACTIONS if fractions is None else np.asarray(fractions, dtype=float)
     if friction_hypotheses is not None:
@@ -606,10 +671,11 @@ def classify_kc(
         raise ModelError("no contact hypothesis is possible (friction limit too low?)")
     rel_var = model_rel_uncertainty**2
     if kc_excess is not None:
-        e = np.asarray(kc_excess, dtype=float)[None, :, None]
+        e = _per_hypothesis(kc_excess, kc_excess_sticking, sticks)
         kc_grid = kc_grid * e
         if kc_excess_sd is not None:
-            rel_var = rel_var + (np.asarray(kc_excess_sd, dtype=float)[None, :, None] / e) ** 2
+            sd_e = _per_hypothesis(kc_excess_sd, kc_excess_sticking_sd, sticks)
+            rel_var = rel_var + (sd_e / e) ** 2
     sd = np.sqrt(kc_sd_nmm_per_rad**2 + rel_var * kc_grid**2)
     z = (kc_nmm_per_rad - kc_grid) / sd
     loglik = np.where(possible, log_likelihood(z, sd, kc_error_dof), -np.inf)
@@ -625,6 +691,14 @@ def classify_kc(
     if overlap:
         profile = {p: float(np.exp(loglik[:, links[p]].max() - loglik.max())) for p in present}
         confidence = min(confidence, profile[best_p] / sum(profile.values()))
+    if path_ratio is not None and best_p == "DIP":
+        # The path's shape is modelled on the last link alone: it tells where on the DIP
+        # and in which mode, given the phalanx K_c named, not which phalanx.
+        on = np.zeros(kc_grid.shape[1], dtype=bool)
+        on[links["DIP"]] = True
+        shape = _path_loglik(path_ratio, kc_grid, rel_var, sticks, kc_error_dof)
+        loglik = np.where(possible & on[None, :, None], shape, -np.inf)
+        lp = loglik + logw
     mass = np.exp(lp - float(lp.max()))
     p_stick = float(mass[sticks].sum() / mass.sum())
     contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"

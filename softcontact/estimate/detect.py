@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softcontact.config import PHALANGES, ActuatorConfig, EstimateConfig, PipelineConfig
-from softcontact.estimate.classify import KcTable, classify_kc
+from softcontact.estimate.classify import KcTable, PathRatio, classify_kc
 from softcontact.estimate.excess import MAX_EXCESS, DipExcess
 from softcontact.estimate.fitting import (
     HingeFit,
@@ -259,6 +259,9 @@ _SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
 #: How far past the last breakaway (θ_a, rad) the scan starts: the corner the breakaway
 #: leaves in θ_a(T_a), rounded by the filter and the lag, is behind it.
 _BREAK_MARGIN_RAD = 0.03
+#: A DIP-range contact's path shape is measured over at least this many K_c windows:
+#: below twice the window a sticking and a sliding contact's secants differ by under 0.04.
+_SHAPE_MIN_WINDOWS = 2.0
 
 
 def _labelled_segments(fn: Callable[..., FingerEstimate]) -> Callable[..., FingerEstimate]:
@@ -322,6 +325,21 @@ class ContactMeasurement:
     #: The window (N·mm of T_a after contact) whose secant K_c stands for: the longer DIP
     #: window's is brought back to ``kc_window_nmm``'s.
     window_nmm: float = float("nan")
+    #: A DIP-range contact's longer look at its path (:func:`_path_shape`), or None.
+    shape: PathShape | None = None
+
+
+@dataclass(frozen=True)
+class PathShape:
+    """Step 4's longer look at a DIP-range contact's path: the raw secant over
+    ``window_nmm`` after contact (no excess divided out) with its SD, and its ratio to the
+    ``kc_window_nmm`` secant with the ratio's SD."""
+
+    window_nmm: float
+    kc_nmm_per_rad: float
+    kc_sd_nmm_per_rad: float
+    ratio: float
+    ratio_sd: float
 
 
 @dataclass(frozen=True)
@@ -766,21 +784,78 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     cfg = ctx.settings
     base = _Window(cfg.kc_window_nmm)
     pre = _pre_contact(ctx, fm, cp.idx)  # the same for both windows at the instant
-    meas, window = _measure_at(ctx, fm, cp.idx, base, pre), base
-    if meas.outcome == "ok":
-        longer = _longer_window(ctx, fm, cp.idx, meas)
+    short = _measure_at(ctx, fm, cp.idx, base, pre)
+    meas, window, shape = short, base, None
+    if short.outcome == "ok":
+        shape = _path_shape(ctx, fm, cp.idx, short, pre)
+        longer = _longer_window(ctx, fm, cp.idx, short)
         if longer is not None:
             other = _measure_at(ctx, fm, cp.idx, longer, pre)
-            if _agrees(meas, other, longer):
+            if _agrees(short, other, longer):
                 meas, window = other, longer
     if meas.outcome != "ok" or cp.hi <= cp.lo:
-        return meas
-    ends = [_measure_at(ctx, fm, i, window) for i in (cp.lo, cp.hi)]
+        return replace(meas, shape=shape)
+    spread = _instant_spread(ctx, fm, cp, window)
+    if shape is not None:
+        # The instant moves the short secant more than the long one: both SDs take theirs.
+        s_spread = spread if window is base else _instant_spread(ctx, fm, cp, base)
+        l_spread = _instant_spread(ctx, fm, cp, _Window(shape.window_nmm))
+        shape = replace(
+            shape,
+            kc_sd_nmm_per_rad=math.hypot(shape.kc_sd_nmm_per_rad, l_spread),
+            ratio_sd=math.hypot(shape.ratio_sd, s_spread / short.kc_nmm_per_rad),
+        )
+    sd = math.hypot(meas.kc_sd_nmm_per_rad, spread)
+    return replace(meas, kc_sd_nmm_per_rad=sd, shape=shape)
+
+
+def _instant_spread(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint, w: _Window) -> float:
+    """Half the difference of the K_c measured over ``w`` from the first and the last
+    candidate instant (0 where either cannot be measured)."""
+    ends = [_measure_at(ctx, fm, i, w) for i in (cp.lo, cp.hi)]
     kcs = [e.kc_nmm_per_rad for e in ends if e.outcome != "too_short"]
     if len(kcs) < 2 or not all(math.isfinite(k) for k in kcs):
-        return meas
-    spread = 0.5 * abs(kcs[1] - kcs[0])
-    return replace(meas, kc_sd_nmm_per_rad=math.hypot(meas.kc_sd_nmm_per_rad, spread))
+        return 0.0
+    return 0.5 * abs(kcs[1] - kcs[0])
+
+
+def path_shape_window_nmm(
+    ctx: EstimatorContext, fm: ForwardMotion, idx: int, short: ContactMeasurement
+) -> float | None:
+    """The longer window a contact measured over the short window (``short``, at forward
+    sample ``idx``) takes its path shape over: ``kc_window_long_nmm`` or what the closing
+    has of it, for a DIP-range contact whose closing has at least twice the K_c window
+    after contact; None otherwise (an MCP/PIP-range contact)."""
+    cfg = ctx.settings
+    if short.outcome != "ok" or short.kc_nmm_per_rad < cfg.soft_kc_ratio * ctx.kt_nmm_per_rad:
+        return None
+    nmm = longer_window_nmm(cfg, soft=False)
+    if nmm is None:
+        return None
+    nmm = min(nmm, window_room_nmm(fm, idx))
+    return nmm if nmm >= _SHAPE_MIN_WINDOWS * cfg.kc_window_nmm else None
+
+
+def _path_shape(
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    idx: int,
+    short: ContactMeasurement,
+    pre: PreContact | None,
+) -> PathShape | None:
+    """Step 4's longer look at a DIP-range contact (docs/model.md §7): the raw secant over
+    :func:`path_shape_window_nmm` and its ratio to the short one. The long fit's samples
+    include the short one's, so the ratio's SD is the short fit's error beyond the long
+    one's, √(σ_short² − σ_long²) (at least half σ_short), over K_c."""
+    nmm = path_shape_window_nmm(ctx, fm, idx, short)
+    if nmm is None:
+        return None
+    m = _measure_contact(ctx, fm, idx, nmm, pre)
+    if m.outcome != "ok" or not math.isfinite(m.kc_nmm_per_rad):
+        return None
+    s_sd, l_sd = short.kc_sd_nmm_per_rad, m.kc_sd_nmm_per_rad
+    ratio_sd = math.sqrt(max(s_sd**2 - l_sd**2, 0.25 * s_sd**2)) / short.kc_nmm_per_rad
+    return PathShape(nmm, m.kc_nmm_per_rad, l_sd, m.kc_nmm_per_rad / short.kc_nmm_per_rad, ratio_sd)
 
 
 @dataclass(frozen=True)
@@ -907,6 +982,7 @@ def _fill_contact(
         meas.kc_sd_nmm_per_rad,
         meas.rise_nmm / g,
         meas.window_nmm,
+        meas.shape,
     )
 
 
@@ -1055,9 +1131,11 @@ def _classify_into(
     kc_sd: float,
     d_ta_nmm: float,
     window_nmm: float,
+    shape: PathShape | None = None,
 ) -> None:
     """Phalanx, link, position and contact force of a K_c measured as the secant over
-    ``window_nmm`` after contact (fills ``est``)."""
+    ``window_nmm`` after contact, with the contact's path shape where it was measured
+    (fills ``est``)."""
     cfg = ctx.settings
     model = ctx.model
     # The contact configuration is the preshaping one at the measured θ_a, with every joint
@@ -1066,7 +1144,6 @@ def _classify_into(
     # joint at its stop and give another K_c.
     theta_lookup = max(theta_c, ctx.theta_break_rad + _BREAK_MARGIN_RAD)
     ta_lookup = float(torque_from_actuator_angle(model, theta_lookup))
-    a, a_sd = ctx.stiffening_per_link
     cls = classify_kc(
         model,
         ta_lookup,
@@ -1076,8 +1153,8 @@ def _classify_into(
         kc_error_dof=cfg.kc_error_dof,
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
-        kc_excess=1.0 + a * window_nmm,
-        kc_excess_sd=a_sd * window_nmm,
+        **window_excess(ctx, ta_lookup, window_nmm),
+        path_ratio=_path_ratio(ctx, ta_lookup, window_nmm, shape),
         **_hypotheses(ctx, ta_lookup),
     )
     est.phalanx = cls.phalanx
@@ -1115,6 +1192,63 @@ def _classify_into(
         model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
     )
     est.contact_force_n = float(df_dta * d_ta_nmm)
+
+
+def window_excess(ctx: EstimatorContext, ta_nmm: float, window_nmm: float) -> dict[str, Any]:
+    """What a K_c secant over ``window_nmm`` from a contact at ``ta_nmm`` reads over the
+    model's first-contact K_c, per link and position, for sliding and sticking contacts
+    (``classify_kc``'s ``kc_excess*`` arguments): ``kc_stiffening_per_nmm`` per phalanx,
+    and on the last link the model's own contact paths (:meth:`.DipExcess.short_at`)
+    wherever it has them."""
+    a, a_sd = ctx.stiffening_per_link
+    nf = ctx.kc_table.fractions.size
+    slide = np.repeat((1.0 + a * window_nmm)[:, None], nf, axis=1)
+    slide_sd = np.repeat((a_sd * window_nmm)[:, None], nf, axis=1)
+    stick, stick_sd = slide.copy(), slide_sd.copy()
+    last = ctx.dip_excess.short_at(ta_nmm, window_nmm, ctx.kc_table.fractions)
+    if last is not None:
+        slide[-1], slide_sd[-1] = last.sliding, last.sliding_sd
+        stick[-1], stick_sd[-1] = last.sticking, last.sticking_sd
+    return {
+        "kc_excess": slide,
+        "kc_excess_sd": slide_sd,
+        "kc_excess_sticking": stick,
+        "kc_excess_sticking_sd": stick_sd,
+    }
+
+
+def _path_ratio(
+    ctx: EstimatorContext, ta_nmm: float, window_nmm: float, shape: PathShape | None
+) -> PathRatio | None:
+    """The path shape with the ratio each hypothesis predicts for it: on the last link the
+    model's contact paths (:meth:`.DipExcess.ratio_at`), elsewhere ``kc_stiffening_per_nmm``
+    (1 + a·W)/(1 + a·W_short), each with the model error ``DipExcess.floor_sd_at`` in
+    quadrature; None without a shape or where the model has no path."""
+    if shape is None:
+        return None
+    last = ctx.dip_excess.ratio_at(ta_nmm, shape.window_nmm, ctx.kc_table.fractions)
+    if last is None:
+        return None
+    a, a_sd = ctx.stiffening_per_link
+    nf = ctx.kc_table.fractions.size
+    lift = shape.window_nmm - window_nmm
+    per_link = (1.0 + a * shape.window_nmm) / (1.0 + a * window_nmm)
+    ratio = np.repeat(per_link[:, None], nf, axis=1)
+    ratio_sd = np.repeat((a_sd * lift / (1.0 + a * window_nmm))[:, None], nf, axis=1)
+    stick, stick_sd = ratio.copy(), ratio_sd.copy()
+    ratio[-1], ratio_sd[-1] = last.sliding, last.sliding_sd
+    stick[-1], stick_sd[-1] = last.sticking, last.sticking_sd
+    floor = ctx.dip_excess.floor_sd_at(shape.window_nmm)
+    return PathRatio(
+        long_kc=shape.kc_nmm_per_rad,
+        long_kc_sd=shape.kc_sd_nmm_per_rad,
+        ratio=shape.ratio,
+        ratio_sd=shape.ratio_sd,
+        sliding=ratio,
+        sliding_sd=np.hypot(ratio_sd, floor),
+        sticking=stick,
+        sticking_sd=np.hypot(stick_sd, floor),
+    )
 
 
 def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:

@@ -1,21 +1,32 @@
-"""How far the DIP stiffens over a K_c window, from the model's quasi-static contact path.
+"""How far the DIP stiffens over a K_c window, from the model's quasi-static contact paths.
 
-After first contact a DIP contact keeps stiffening, so the K_c secant over a longer window
-reads above the one over ``kc_window_nmm``. Their ratio (the window's *excess*) is nearly
-linear in the window, but its rate depends on the contact torque T_c, i.e. on the finger's
-configuration at contact: on the nominal finger a 5 N·mm window reads 1.13–1.16× the
-1.5 N·mm one at T_c = 14 N·mm, 1.16–1.21× at 17 and 1.07–1.12× at 20.5 (docs/model.md §7).
-A single ratio for every contact read K_c up to 10 % low on contacts met late in a closing.
+After first contact a DIP contact keeps stiffening, so a K_c secant over a window after
+contact reads above the first-contact K_c the classifier's tables hold, and a longer window
+reads above a shorter one. That *excess* depends on where the contact is, on the object's
+radius, on the contact torque T_c (the finger's configuration at contact) and on whether
+the contact slides or sticks (docs/model.md §7). On the nominal finger the 1.5 N·mm secant
+reads 1.05–1.10× the first-contact K_c of a sliding contact at T_c = 14 N·mm, 1.08–1.15× at
+17, and falls from the link's base to its tip; a sticking one reads only 1.01–1.05×. A
+single ratio for every contact moved contacts near the A/B boundary to A, and put every
+sticking hypothesis at the wrong place.
 
-So the excess is taken from the model itself: the frictionless contact path
-(:func:`softcontact.sim.contact.trace_contact`, docs/model.md §6) from first contact on the
-last link, for a few positions along it and object radii, at contact torques on a 2 N·mm
-grid; the excess at a contact's T_c is interpolated between its two grid torques, and its
-SD is the spread over positions and radii with the settings' ``long_window_excess_sd`` (what
-the path does not know: the real finger's damping, friction and springs) in quadrature.
+So the excess is taken from the model itself, at contact torques on a 2 N·mm grid
+(interpolated between):
 
-The paths of a grid torque are traced the first time a contact needs them (6 paths, about
-30 ms) and kept in a :class:`DipExcess` for the rest of the run. Pure numpy; no I/O.
+- :meth:`DipExcess.short_at`, the short windows' excess over first contact, per position
+  along the last link: the frictionless path (:func:`softcontact.sim.contact.trace_contact`,
+  docs/model.md §6) for a sliding contact, the rolling one for a sticking one
+  (:func:`softcontact.sim.contact.trace_single_contact` both), each the mean
+  over the object radii ``RADII_MM`` with their spread as SD (an object's radius is not
+  known; its excess is nearly linear in it, so a uniform radius between the two gives
+  SD = range/√12).
+- :meth:`DipExcess.at`, the long window's excess over the short one: the frictionless paths
+  of a few positions and radii, their spread with the settings' ``long_window_excess_sd``
+  (what the path does not know: the real finger's damping, friction and springs) in
+  quadrature.
+
+The paths of a grid torque are traced the first time a contact needs them and kept in the
+:class:`DipExcess` for the rest of the run. Pure numpy; no I/O.
 """
 
 from __future__ import annotations
@@ -24,11 +35,17 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from softcontact.errors import ModelError
-from softcontact.model import FingerModel
+from softcontact.model import (
+    FingerModel,
+    breakaway_torques,
+    kc_first_contact,
+    kc_first_contact_sticking,
+)
 
-__all__ = ["MAX_EXCESS", "DipExcess"]
+__all__ = ["MAX_EXCESS", "DipExcess", "WindowExcess"]
 
 #: Positions along the last link (fractions of its length) and object radii (mm) whose
 #: paths the excess is the mean of: the DIP's A and B ranges, small to large objects.
@@ -38,6 +55,11 @@ RADII_MM = (4.0, 25.0)
 #: the continuation step (N·mm; the ratios agree with a 0.05 N·mm step to 0.003).
 GRID_NMM = 2.0
 STEP_NMM = 1.0
+#: Positions along the last link whose paths give the excess per position, sliding and
+#: sticking (interpolated between, held beyond), and the continuation step of those paths
+#: (N·mm; the 1.5 N·mm excess agrees with a 0.05 N·mm step to 0.0015).
+SHORT_FRACTIONS = (0.05, 0.25, 0.45, 0.6, 0.75, 0.95)
+SHORT_STEP_NMM = 1.0
 #: Points of the line fits along a path.
 _POINTS = 60
 #: No DIP window's excess is above this (1.0–1.21 over 5 N·mm on the nominal finger's
@@ -45,11 +67,29 @@ _POINTS = 60
 #: a bound that lets the estimator skip the long window where it cannot win.
 MAX_EXCESS = 1.35
 
+FloatArray = NDArray[np.float64]
+#: The contact modes of :class:`WindowExcess`, in the order its paths are traced.
+_MODES = ("sliding", "sticking")
+
 
 def _secant(path, tc: float, rise_nmm: float) -> float:
     """dT_a/dθ_a of a least-squares line over ``rise_nmm`` of torque after T_c on a path."""
     ta = np.linspace(tc, tc + rise_nmm, _POINTS)
-    return float(np.polyfit(np.interp(ta, path.ta_nmm, path.theta_a_rad), ta, 1)[0])
+    th = np.interp(ta, path.ta_nmm, path.theta_a_rad)
+    dth = th - th.mean()
+    return float((dth @ (ta - ta.mean())) / (dth @ dth))
+
+
+@dataclass(frozen=True)
+class WindowExcess:
+    """What a K_c secant over a window reads over the first-contact K_c, per position along
+    the last link (arrays over the fractions asked for), for a sliding and a sticking
+    contact, each with its SD."""
+
+    sliding: FloatArray
+    sliding_sd: FloatArray
+    sticking: FloatArray
+    sticking_sd: FloatArray
 
 
 @dataclass(eq=False)
@@ -63,6 +103,71 @@ class DipExcess:
     #: Model error of the excess beyond its spread (``long_window_excess_sd``).
     floor_sd: float
     _paths: dict[int, list] = field(default_factory=dict, repr=False)
+    _short: dict[tuple[int, float], tuple] = field(default_factory=dict, repr=False)
+
+    def short_at(
+        self, tc_nmm: float, window_nmm: float, fractions: FloatArray
+    ) -> WindowExcess | None:
+        """What a secant over ``window_nmm`` (at most ``full_nmm``) after first contact at
+        ``tc_nmm`` on the last link reads over the first-contact K_c, at ``fractions`` of
+        its length; None where the model has no path there (no grid torque on either side
+        above the finger's last breakaway)."""
+        return self._by_position(tc_nmm, window_nmm, None, fractions)
+
+    def ratio_at(
+        self, tc_nmm: float, window_nmm: float, fractions: FloatArray
+    ) -> WindowExcess | None:
+        """What a secant over ``window_nmm`` reads over the ``base_nmm`` one, as
+        :meth:`short_at`: the path's shape after contact, which tells a sticking contact
+        (its secants barely rise) from a sliding one."""
+        return self._by_position(tc_nmm, window_nmm, self.base_nmm, fractions)
+
+    def _by_position(
+        self, tc_nmm: float, window_nmm: float, over_nmm: float | None, fractions: FloatArray
+    ) -> WindowExcess | None:
+        if not 0.0 < window_nmm <= self.full_nmm + 1e-9:
+            return None
+        lo = math.floor(tc_nmm / GRID_NMM)
+        w = (tc_nmm / GRID_NMM) - lo
+        rows = [self._position_stats(k, window_nmm, over_nmm) for k in (lo, lo + 1)]
+        fr = np.asarray(fractions, dtype=float)
+        out = []
+        for mode in range(len(_MODES)):
+            ends = [r[mode] for r in rows]
+            if ends[0] is None and ends[1] is None:
+                return None
+            a, b = (ends[0] or ends[1]), (ends[1] or ends[0])
+            out += [
+                (1.0 - w) * np.interp(fr, a[0], a[j]) + w * np.interp(fr, b[0], b[j])
+                for j in (1, 2)
+            ]
+        return WindowExcess(*out)
+
+    def _position_stats(self, k: int, window_nmm: float, over_nmm: float | None) -> tuple:
+        """Per mode, (fractions traced, mean ratio, SD) at grid torque ``k`` of the secant
+        over ``window_nmm`` to the one over ``over_nmm`` (None: to the first-contact K_c),
+        or None where no path of that mode was traced."""
+        key = (k, round(window_nmm, 9), over_nmm)
+        if key not in self._short:
+            tc = k * GRID_NMM
+            paths = _short_paths_at(self.model, tc, self.full_nmm + 0.1)
+            stats = []
+            for mode in _MODES:
+                fr, mean, sd = [], [], []
+                for fraction, by_mode in paths.items():
+                    ratios = [
+                        _secant(p, tc, window_nmm)
+                        / (kc0 if over_nmm is None else _secant(p, tc, over_nmm))
+                        for p, kc0 in by_mode[mode]
+                        if p.ta_nmm[-1] >= tc + window_nmm - 1e-6
+                    ]
+                    if ratios:
+                        fr.append(fraction)
+                        mean.append(float(np.mean(ratios)))
+                        sd.append((max(ratios) - min(ratios)) / math.sqrt(12.0))
+                stats.append((np.array(fr), np.array(mean), np.array(sd)) if fr else None)
+            self._short[key] = tuple(stats)
+        return self._short[key]
 
     def at(self, tc_nmm: float, window_nmm: float) -> tuple[float, float]:
         """(excess, SD) of a window of ``window_nmm`` for a contact at ``tc_nmm``; (nan, nan)
@@ -121,3 +226,78 @@ def _paths_at(model: FingerModel, tc: float, rise_nmm: float) -> list:
             if p.ta_nmm[-1] >= tc + rise_nmm - 1e-6:
                 paths.append(p)
     return paths
+
+
+def _short_paths_at(model: FingerModel, tc: float, rise_nmm: float) -> dict:
+    """{fraction: {mode: [(path, first-contact K_c), ...]}} on the last link from first
+    contact at ``tc`` over ``rise_nmm`` (or up to the first event: a window over one is no
+    first-contact window), sliding (frictionless) and sticking (rolling), one per radius
+    the model can place there; empty at or below the finger's last breakaway torque (the
+    estimator's contact configuration is never there). Shared by every estimator of the
+    same finger in the process."""
+    key = (tc, rise_nmm, *(np.asarray(getattr(model, f), dtype=float).tobytes() for f in (
+        "moment_arm_mm", "stiffness_nmm_per_rad", "preload_rad", "link_length_mm", "elastic"
+    )), model.half_thickness_mm)  # fmt: skip
+    if key not in _SHORT_PATHS:
+        if len(_SHORT_PATHS) >= 64:
+            _SHORT_PATHS.pop(next(iter(_SHORT_PATHS)))
+        _SHORT_PATHS[key] = _trace_short_paths(model, tc, rise_nmm)
+    return _SHORT_PATHS[key]
+
+
+#: The short paths per finger and grid torque, oldest first (at most 64 kept).
+_SHORT_PATHS: dict[tuple, dict] = {}
+
+
+def _trace_short_paths(model: FingerModel, tc: float, rise_nmm: float) -> dict:
+    from softcontact.sim.contact import trace_single_contact
+
+    link = len(model.link_length_mm)
+    length = float(model.link_length_mm[-1])
+    out: dict = {}
+    if tc <= float(np.max(breakaway_torques(model))):
+        return out
+    first = {"sliding": kc_first_contact, "sticking": kc_first_contact_sticking}
+    for fraction in SHORT_FRACTIONS:
+        by_mode: dict = {mode: [] for mode in _MODES}
+        for obj in _objects(model, link, fraction, tc):
+            for mode in _MODES:
+                try:
+                    p = trace_single_contact(
+                        model, obj, link=link, ta_start_nmm=tc, ta_end_nmm=tc + rise_nmm,
+                        sticking=mode == "sticking", step_nmm=SHORT_STEP_NMM,
+                        stop_at_event=True,
+                    )  # fmt: skip
+                except ModelError:
+                    continue
+                kc0 = float(first[mode](model, tc, link, fraction * length))
+                by_mode[mode].append((p, kc0))
+        out[fraction] = by_mode
+    return out
+
+
+def _objects(model: FingerModel, link: int, fraction: float, tc: float) -> list:
+    """The smallest and the largest circle of ``RADII_MM`` the link can touch first at
+    ``fraction`` at ``tc``: where a large object would meet another link first, the
+    largest that does not (to 2 mm), so the radii span what can touch there."""
+    from softcontact.sim.contact import place_object
+
+    def placed(radius: float):
+        try:
+            return place_object(
+                model, link=link, fraction=fraction, ta_contact_nmm=tc, radius_mm=radius
+            )
+        except ModelError:
+            return None
+
+    lo, hi = RADII_MM
+    small = placed(lo)
+    if small is None:
+        return []
+    large, fits, fails = placed(hi), lo, hi
+    if large is None:
+        while fails - fits > 2.0:
+            mid = 0.5 * (fits + fails)
+            fits, fails = (mid, fails) if placed(mid) is not None else (fits, mid)
+        large = placed(fits) if fits > lo else None
+    return [small] if large is None else [small, large]

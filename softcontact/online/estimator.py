@@ -50,7 +50,6 @@ from softcontact.estimate.detect import (
     _stiffness_scan,
     detection_reach_nmm,
     estimate_finger,
-    long_window_may_win,
     longer_window_nmm,
 )
 from softcontact.estimate.fitting import hinge_scan
@@ -411,10 +410,10 @@ class OnlineEstimator:
         return est
 
     def _rise_still_needed(self, est: FingerEstimate, arrays: tuple[np.ndarray, ...]) -> float:
-        """0 when more samples cannot change the K_c window, else the torque rise past the
-        contact (N·mm) after which they cannot: the offline measurement takes a longer
-        window (3 N·mm in the MCP/PIP range, 5 N·mm in the DIP range where it may give a
-        smaller SD, which the short window tells) once the closing has it, so the class is
+        """0 when more samples cannot change the classification, else the torque rise past
+        the contact (N·mm) after which they cannot: the offline measurement takes a longer
+        window once the closing has it (3 N·mm in the MCP/PIP range; 5 N·mm in the DIP
+        range, for the path's shape and where it gives K_c a smaller SD), so the class is
         final once that window is complete."""
         cfg = self.ctx.settings
         fm = self._forward(arrays)
@@ -424,7 +423,7 @@ class OnlineEstimator:
         short = _measure_contact(self.ctx, fm, k, cfg.kc_window_nmm)
         soft = short.kc_nmm_per_rad < cfg.soft_kc_ratio * self.ctx.kt_nmm_per_rad
         nmm = longer_window_nmm(cfg, soft)
-        if nmm is None or not (soft or long_window_may_win(self.ctx, short, nmm)):
+        if nmm is None:
             return 0.0
         return nmm if _measure_contact(self.ctx, fm, k, nmm).outcome == "too_short" else 0.0
 
