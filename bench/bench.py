@@ -65,7 +65,7 @@ def main() -> int:
         print()
         rc = bench_estimate.main(["--quick"] if quick else [])
         print()
-        bench_engine.main(["--n", "12"] if quick else [])
+        bench_engine.main(["--n", "12", "--dip", "8"] if quick else [])
         print()
         bench_online.main(["--quick"] if quick else [])
         print()

@@ -7,9 +7,10 @@ ramps and servos with contacts on links 1–7 or none (radii 4–25 mm, contact 
 14–20 N·mm), one effect switched on (or all). Every corpus is scored as a user meets it:
 `calibrate` on its free closing, then ingest + estimate with the pipeline it writes, scored
 by the report's own metrics (bench_estimate's helpers); then again with the engine's true
-finger (the estimator alone, without calibration's errors).
+finger (the estimator alone, without calibration's errors). Then the DIP's own corpora
+(``--dip``): every closing on the last link, for DIP A/B with a count that says something.
 
-    python bench/bench_engine.py [--n 48] [--out DIR] [--only LABEL] [--wrong]
+    python bench/bench_engine.py [--n 48] [--dip 32] [--out DIR] [--only LABEL] [--wrong]
 
 Corpora are cached under ``--out`` (default: a temporary folder) and reused when their
 parameters match.
@@ -52,14 +53,16 @@ CORPORA: list[tuple[str, Effects]] = [
 ]
 
 
-def _corpus(folder: Path, n: int, seed: int, fx: Effects, workers: int) -> float:
+def _corpus(folder: Path, n: int, seed: int, fx: Effects, workers: int, links: tuple = ()) -> float:
     """Write (or reuse) one corpus; the seconds it took (0 when cached)."""
     key = {"n": n, "seed": seed, "effects": dataclasses.asdict(fx), "k_pen": K_PEN, "v": 1}
+    if links:
+        key["links"] = list(links)
     stamp = folder / "corpus.json"
     if stamp.is_file() and json.loads(stamp.read_text()) == key:
         return 0.0
     t0 = time.perf_counter()
-    write_corpus(folder, n, seed, fx, workers=workers)
+    write_corpus(folder, n, seed, fx, workers=workers, links=links)
     stamp.write_text(json.dumps(key))
     return time.perf_counter() - t0
 
@@ -99,6 +102,32 @@ def dip_away_from_boundary(corpus: Path, estimates: Path, margin: float = 0.1) -
     return f"DIP A/B at >= {margin:g} from the boundary {int(ok.sum())}/{int(far.sum())}"
 
 
+def _effects(label: str, fx: Effects) -> Effects:
+    """The corpus's effects with the base current noise where it is not the effect."""
+    if label != "noise 5 mA" and not label.startswith("all"):
+        return dataclasses.replace(fx, noise_a=BASE_NOISE)
+    return fx
+
+
+def dip_rows(root: Path, n: int, only: str, workers: int) -> None:
+    """The DIP's own corpora: ``n`` closings per effect, every one touching the last link
+    at fractions 0.1–0.9 (the mixed corpora hold only 4–9 DIP contacts each), scored after
+    calibrate; with the DIP A/B of the contacts at least 0.1 from the boundary."""
+    cfg = load_pipeline()
+    print(f"\n== DIP only: {n} closings per corpus, all on the last link (after calibrate)")
+    print(HEADER)
+    for k, (label, fx) in enumerate(CORPORA):
+        if only not in label:
+            continue
+        corpus = root / f"dip{k}"
+        t_gen = _corpus(corpus, n, 8800 + k, _effects(label, fx), workers, links=(7,))
+        cal, _ = _calibrated(corpus, cfg, corpus / "k")
+        print(_row(f"{label}: DIP only", _score(corpus, cal, corpus / "a")))
+        far = dip_away_from_boundary(corpus, corpus / "a" / "estimates")
+        print(f"{'':<34} {far}; engine {t_gen:.0f} s")
+        sys.stdout.flush()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=48, help="closings per corpus")
@@ -106,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default="", help="only the corpora whose label contains this")
     ap.add_argument("--workers", type=int, default=2, help="processes generating closings")
     ap.add_argument("--wrong", action="store_true", help="list the wrong calls of each corpus")
+    ap.add_argument("--dip", type=int, default=32, help="closings per DIP-only corpus (0: none)")
     opts = ap.parse_args(argv)
     cfg = load_pipeline()
     tmp = None if opts.out else tempfile.TemporaryDirectory(prefix="softcontact-engine-")
@@ -124,8 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     for k, (label, fx) in enumerate(CORPORA):
         if opts.only not in label:
             continue
-        if label != "noise 5 mA" and not label.startswith("all"):
-            fx = dataclasses.replace(fx, noise_a=BASE_NOISE)
+        fx = _effects(label, fx)
         corpus = root / f"c{k}"
         t_gen = _corpus(corpus, opts.n, 4200 + k, fx, opts.workers)
         t0 = time.perf_counter()
@@ -146,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"   wrong ({'calibrated' if tag == 'a' else 'true finger'}):")
                         print(w.round(3).to_string(index=False))
         sys.stdout.flush()
+    if opts.dip:
+        dip_rows(root, opts.dip, opts.only, opts.workers)
     print(f"total {time.perf_counter() - t_all:.0f} s")
     if tmp is not None:
         tmp.cleanup()

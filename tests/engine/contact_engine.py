@@ -609,10 +609,12 @@ class ClosingSpec:
     seed: int = 0
 
 
-def draw_specs(f: Finger, n: int, rng: np.random.Generator, p_none: float = 0.15):
-    """``n`` closings: drives alternating ramp/servo; contacts on links 1–n (uniform) at
-    fractions 0.1–0.9, radii 4–25 mm, contact torques 14–20 N·mm (redrawn until the object
-    is first touched there), or no contact with probability ``p_none``."""
+def draw_specs(
+    f: Finger, n: int, rng: np.random.Generator, p_none: float = 0.15, links: tuple = ()
+):
+    """``n`` closings: drives alternating ramp/servo; contacts on links 1–n (uniform; or on
+    ``links``) at fractions 0.1–0.9, radii 4–25 mm, contact torques 14–20 N·mm (redrawn
+    until the object is first touched there), or no contact with probability ``p_none``."""
     specs = []
     for k in range(n):
         drive = ("ramp", "servo")[k % 2]
@@ -621,7 +623,7 @@ def draw_specs(f: Finger, n: int, rng: np.random.Generator, p_none: float = 0.15
             specs.append(ClosingSpec(f"e{k:03d}", drive, seed=seed))
             continue
         while True:
-            link = int(rng.integers(1, f.n + 1))
+            link = int(rng.choice(links)) if links else int(rng.integers(1, f.n + 1))
             fr, R, T = rng.uniform(0.1, 0.9), rng.uniform(4.0, 25.0), rng.uniform(14.0, 20.0)
             if place_object(f, link, fr, T, R) is not None:
                 break
@@ -763,10 +765,11 @@ def _closing_job(args):
     return simulate_closing(spec, f, fx, logs)
 
 
-def write_corpus(out, n: int, seed: int, fx: Effects, workers: int = 2) -> None:
+def write_corpus(out, n: int, seed: int, fx: Effects, workers: int = 2, links: tuple = ()) -> None:
     """A corpus from the engine: ``logs/*.csv``, ``labels.csv``, ``truth.csv``,
     ``true_pipeline.toml`` and one free ramp closing with its opening,
-    ``calibration/free_000.csv``, all of one real finger drawn around the nominal."""
+    ``calibration/free_000.csv``, all of one real finger drawn around the nominal. With
+    ``links``, every closing touches one of them (no closing without contact)."""
     from concurrent.futures import ProcessPoolExecutor
     from pathlib import Path
 
@@ -775,7 +778,7 @@ def write_corpus(out, n: int, seed: int, fx: Effects, workers: int = 2) -> None:
     rng = np.random.default_rng(seed)
     nominal = Finger.from_pipeline(cfg, tau=fx.lag_s)
     f = nominal.drawn(fx.finger_spread, rng) if fx.finger_spread > 0 else nominal
-    specs = draw_specs(f, n, rng)
+    specs = draw_specs(f, n, rng, links=links, p_none=0.0 if links else 0.15)
     free = ClosingSpec("free_000", "ramp", seed=int(rng.integers(2**31)))
     for d in ("logs", "calibration"):
         (out / d).mkdir(parents=True, exist_ok=True)
