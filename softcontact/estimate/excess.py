@@ -250,29 +250,28 @@ _SHORT_PATHS: dict[tuple, dict] = {}
 
 
 def _trace_short_paths(model: FingerModel, tc: float, rise_nmm: float) -> dict:
-    from softcontact.sim.contact import trace_single_contact
+    from softcontact.sim.contact import trace_single_contacts
 
     link = len(model.link_length_mm)
     length = float(model.link_length_mm[-1])
-    out: dict = {}
+    out: dict = {fraction: {mode: [] for mode in _MODES} for fraction in SHORT_FRACTIONS}
     if tc <= float(np.max(breakaway_torques(model))):
+        return {}
+    placed = [(f, obj) for f in SHORT_FRACTIONS for obj in _objects(model, link, f, tc)]
+    if not placed:
         return out
     first = {"sliding": kc_first_contact, "sticking": kc_first_contact_sticking}
-    for fraction in SHORT_FRACTIONS:
-        by_mode: dict = {mode: [] for mode in _MODES}
-        for obj in _objects(model, link, fraction, tc):
-            for mode in _MODES:
-                try:
-                    p = trace_single_contact(
-                        model, obj, link=link, ta_start_nmm=tc, ta_end_nmm=tc + rise_nmm,
-                        sticking=mode == "sticking", step_nmm=SHORT_STEP_NMM,
-                        stop_at_event=True,
-                    )  # fmt: skip
-                except ModelError:
-                    continue
-                kc0 = float(first[mode](model, tc, link, fraction * length))
-                by_mode[mode].append((p, kc0))
-        out[fraction] = by_mode
+    for mode in _MODES:
+        try:
+            paths = trace_single_contacts(
+                model, [obj for _, obj in placed], link=link, ta_start_nmm=tc,
+                ta_end_nmm=tc + rise_nmm, sticking=mode == "sticking", step_nmm=SHORT_STEP_NMM,
+            )  # fmt: skip
+        except ModelError:
+            continue
+        for (fraction, _), p in zip(placed, paths, strict=True):
+            kc0 = float(first[mode](model, tc, link, fraction * length))
+            out[fraction][mode].append((p, kc0))
     return out
 
 

@@ -61,6 +61,7 @@ __all__ = [
     "place_object",
     "trace_contact",
     "trace_single_contact",
+    "trace_single_contacts",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -519,14 +520,23 @@ def _path_from_nodes(sv: _Solver, nodes: list[_State]) -> ContactPath:
 # --------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class _Circles:
+    """Circles as arrays, for batches: centres (..., 2) and radii (...), in mm."""
+
+    center_mm: FloatArray
+    radius_mm: FloatArray
+
+
 def _rolling_geometry(
-    model: FingerModel, theta: FloatArray, obj: CircleObject, i: int
+    model: FingerModel, theta: FloatArray, obj, i: int
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """For (..., n) configurations and link index i: the signed gap g of the circle to the
     link's palmar line (g = (O − a)·n − R, a the line's start, n its palmar normal), the
     tangent point's position s = (O − a)·u along it, the link's absolute angle α, and
     ∂g/∂θ, ∂s/∂θ (..., n; zero for joints beyond i). Flexing joint k by dθ moves a point
-    r by dθ·(r_y, −r_x) about joint k and turns u into n and n into −u."""
+    r by dθ·(r_y, −r_x) about joint k and turns u into n and n into −u. ``obj`` is a
+    :class:`CircleObject` or :class:`_Circles` broadcasting with ``theta[..., 0]``."""
     alpha = absolute_angles(theta)[..., i]
     u = np.stack([np.sin(alpha), np.cos(alpha)], axis=-1)
     nv = np.stack([np.cos(alpha), -np.sin(alpha)], axis=-1)
@@ -574,7 +584,7 @@ def trace_single_contact(
     and ∇h is −Γ^t, the rows of docs/model.md §5, for every R: the path starts with the
     first-contact K_c of its mode; R = 0 holds the material point itself (an edge). The
     friction a sticking contact needs is not checked: which contacts can stick is the
-    caller's question.
+    caller's question. :func:`trace_single_contacts` follows many objects at once.
 
     Raises
     ------
@@ -582,128 +592,178 @@ def trace_single_contact(
         On an event: the normal force turns to a pull, a joint returns to its stop, the
         contact runs off the link, another link touches; or if Newton does not converge.
     """
-    if ta_end_nmm < ta_start_nmm:
-        raise ModelError(f"end torque {ta_end_nmm} below the contact torque {ta_start_nmm}")
-    sys_ = _OneContact(model, obj, model.link_index(link), sticking, ta_start_nmm)
+    path, event = _trace_batch(model, [obj], link, ta_start_nmm, ta_end_nmm, sticking, step_nmm)
+    if event[0] and not stop_at_event:
+        raise ModelError(f"contact on link {link} at T_a {event[0][0]:.4f} N·mm: {event[0][1]}")
+    return path[0]
+
+
+def trace_single_contacts(
+    model: FingerModel,
+    objs: list[CircleObject],
+    *,
+    link: int,
+    ta_start_nmm: float,
+    ta_end_nmm: float,
+    sticking: bool,
+    step_nmm: float = 1.0,
+) -> list[ContactPath]:
+    """:func:`trace_single_contact` with ``stop_at_event`` for several objects touching
+    ``link`` first at the same T_c (one batched Newton: the same start configuration and
+    compliant joints); each path ends at its own first event."""
+    return _trace_batch(model, objs, link, ta_start_nmm, ta_end_nmm, sticking, step_nmm)[0]
+
+
+def _trace_batch(model, objs, link, ta_start, ta_end, sticking, step):
+    """(paths, events): each object's path up to its first event, and that event as
+    (T_a, what) or None; only the objects still in single contact are stepped on."""
+    if ta_end < ta_start:
+        raise ModelError(f"end torque {ta_end} below the contact torque {ta_start}")
+    sys_ = _OneContact(model, objs, model.link_index(link), sticking, ta_start)
     z = sys_.start()
-    nodes = [(ta_start_nmm, z)]
-    n_steps = max(int(np.ceil((ta_end_nmm - ta_start_nmm) / step_nmm - 1e-9)), 0)
+    nodes, event = [(ta_start, z)], [None] * len(objs)
+    n_steps = max(int(np.ceil((ta_end - ta_start) / step - 1e-9)), 0)
     jac = sys_.jacobian(z)
-    for ta in np.linspace(ta_start_nmm, ta_end_nmm, n_steps + 1)[1:]:
-        t_prev, z_prev = nodes[-1]
-        z = z_prev + np.linalg.solve(jac, sys_.rhs) * (ta - t_prev)  # the last node's tangent
+    for ta in np.linspace(ta_start, ta_end, n_steps + 1)[1:]:
+        on = np.array([e is None for e in event])
+        t_prev, z = nodes[-1][0], nodes[-1][1].copy()
+        z[on] += _solve(jac[on], sys_.rhs) * (ta - t_prev)  # the last node's tangent
         jac = sys_.jacobian(z)  # chord iterations: one Jacobian per node
         for _ in range(30):
-            res = sys_.residual(z, ta)
-            if np.max(np.abs(res)) < _TOL_CHORD:
+            err = np.max(np.abs(sys_.residual(z, ta)), axis=1)
+            step_on = on & (err >= _TOL_CHORD)
+            if not step_on.any():
                 break
-            z = z - np.linalg.solve(jac, res)
-        else:
-            raise ModelError(f"contact on link {link}: no convergence at T_a {ta:.4f} N·mm")
-        try:
-            sys_.check(z, f"contact on link {link} at T_a {ta:.4f} N·mm")
-        except ModelError:
-            if stop_at_event:
-                break
-            raise
+            z[step_on] -= _solve(jac[step_on], sys_.residual(z, ta)[step_on])
+        failed = on & ~(np.max(np.abs(sys_.residual(z, ta)), axis=1) < _TOL_CHORD)
+        for b, what in enumerate(sys_.events(z)):
+            what = "no convergence" if failed[b] else what
+            if on[b] and what:
+                event[b] = (float(ta), what)
         nodes.append((float(ta), z))
-    return sys_.path(nodes)
+        if all(event):
+            break
+    return sys_.paths(nodes, event), event
+
+
+def _solve(jac: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Batched solve: (B, m, m) and (B, m) or (m,) to (B, m)."""
+    rhs = np.broadcast_to(rhs, jac.shape[:-1])
+    return np.linalg.solve(jac, rhs[..., None])[..., 0]
 
 
 class _OneContact:
-    """The equations of :func:`trace_single_contact` in z = (θ of the compliant joints,
-    f_n[, f_t]): residual, Jacobian (the constraint Hessians by central differences of
-    their analytic gradients), event checks and the path."""
+    """The equations of :func:`trace_single_contact` for a batch of B objects, in z = (θ of
+    the compliant joints, f_n[, f_t]) per object: residual, Jacobian (the constraint
+    Hessians by central differences of their analytic gradients), events and paths."""
 
-    def __init__(self, model, obj, i, sticking, ta_start):
-        self.m, self.obj, self.i = model, obj, i
+    def __init__(self, model, objs, i, sticking, ta_start):
+        self.m, self.i = model, i
+        self.obj = _Circles(
+            np.array([o.center_mm for o in objs], dtype=float)[:, None, :],
+            np.array([o.radius_mm for o in objs], dtype=float)[:, None],
+        )
         self.th = joint_angles(model, ta_start)
         self.free = np.flatnonzero(~model.elastic | (self.th > 0.0))
-        _, self.s_c, self.a_c, _, _ = _rolling_geometry(model, self.th, obj, i)
+        start = np.repeat(self.th[None, None, :], len(objs), axis=0)
+        _, s_c, a_c, _, _ = _rolling_geometry(model, start, self.obj, i)
+        self.s_c, self.a_c = s_c, a_c  # (B, 1)
         self.nf, self.nc = self.free.size, 2 if sticking else 1
         self.below = np.arange(model.n_joints) <= i
         self.rhs = np.zeros(self.nf + self.nc)
         self.rhs[: self.nf] = model.transmission[self.free]
 
     def start(self) -> FloatArray:
-        return np.concatenate([self.th[self.free], np.zeros(self.nc)])
+        z = np.concatenate([self.th[self.free], np.zeros(self.nc)])
+        return np.repeat(z[None, :], self.obj.radius_mm.shape[0], axis=0)
 
     def _theta(self, z: FloatArray, perturb: bool) -> FloatArray:
         nf = self.nf
-        theta = np.repeat(self.th[None, :], 2 * nf + 1 if perturb else 1, axis=0)
-        theta[:, self.free] = z[:nf]
+        k = 2 * nf + 1 if perturb else 1
+        theta = np.repeat(np.repeat(self.th[None, None, :], z.shape[0], axis=0), k, axis=1)
+        theta[:, :, self.free] = z[:, None, :nf]
         if perturb:
-            theta[1 + np.arange(nf), self.free] += _FD_EPS
-            theta[1 + nf + np.arange(nf), self.free] -= _FD_EPS
-        return theta
+            theta[:, 1 + np.arange(nf), self.free] += _FD_EPS
+            theta[:, 1 + nf + np.arange(nf), self.free] -= _FD_EPS
+        return theta  # (B, K, n)
 
     def _parts(self, z: FloatArray, perturb: bool):
         theta = self._theta(z, perturb)
         g, s, a, dg, ds = _rolling_geometry(self.m, theta, self.obj, self.i)
-        rows = np.stack([dg, ds - self.obj.radius_mm * self.below][: self.nc])  # ∇g, ∇h
-        grad = -np.einsum("c,cbn->bn", z[self.nf :], rows)  # the contact's part of ∂U/∂θ
-        gaps = [g[0], s[0] - self.s_c - self.obj.radius_mm * (a[0] - self.a_c)][: self.nc]
+        R = self.obj.radius_mm[..., None]  # (B, 1, 1)
+        rows = np.stack([dg, ds - R * self.below][: self.nc])  # (nc, B, K, n): ∇g, ∇h
+        grad = -np.einsum("bc,cbkn->bkn", z[:, self.nf :], rows)  # the contact's ∂U/∂θ
+        h = s[:, 0] - self.s_c[:, 0] - self.obj.radius_mm[:, 0] * (a[:, 0] - self.a_c[:, 0])
+        gaps = np.stack([g[:, 0], h][: self.nc], axis=1)  # (B, nc)
         return theta, rows, grad, gaps
 
     def residual(self, z: FloatArray, ta: float) -> FloatArray:
         theta, _, grad, gaps = self._parts(z, perturb=False)
         m = self.m
-        r = m.stiffness_nmm_per_rad * (theta[0] + m.preload_rad) - ta * m.transmission
-        return np.concatenate([(r + grad[0])[self.free], gaps])
+        r = m.stiffness_nmm_per_rad * (theta[:, 0] + m.preload_rad) - ta * m.transmission
+        return np.concatenate([(r + grad[:, 0])[:, self.free], gaps], axis=1)
 
     def jacobian(self, z: FloatArray) -> FloatArray:
         _, rows, grad, _ = self._parts(z, perturb=True)
         nf, nc, free = self.nf, self.nc, self.free
-        jac = np.zeros((nf + nc, nf + nc))
-        hess = (grad[1 : 1 + nf] - grad[1 + nf :]) / (2 * _FD_EPS)  # (nf, n)
-        jac[:nf, :nf] = np.diag(self.m.stiffness_nmm_per_rad[free]) + hess[:, free].T
-        jac[:nf, nf:] = -rows[:, 0, free].T
-        jac[nf:, :nf] = rows[:, 0, free]
+        jac = np.zeros((z.shape[0], nf + nc, nf + nc))
+        hess = (grad[:, 1 : 1 + nf] - grad[:, 1 + nf :]) / (2 * _FD_EPS)  # (B, nf, n)
+        jac[:, :nf, :nf] = np.diag(self.m.stiffness_nmm_per_rad[free]) + np.swapaxes(
+            hess[:, :, free], 1, 2
+        )
+        jac[:, :nf, nf:] = -np.moveaxis(rows[:, :, 0][..., free], 0, -1)
+        jac[:, nf:, :nf] = np.moveaxis(rows[:, :, 0][..., free], 0, 1)
         return jac
 
-    def check(self, z: FloatArray, where: str) -> None:
-        _check_single(self.m, self.th, self.free, z, self.obj, self.i, where)
+    def events(self, z: FloatArray) -> list[str]:
+        """Per object, what ended its single contact at z ('' while it holds): the normal
+        force turning to a pull, a joint back on its stop, the contact off the link,
+        another link touching."""
+        m, i = self.m, self.i
+        theta = self._theta(z, perturb=False)[:, 0]
+        gaps = palmar_gaps(m, theta, _Circles(self.obj.center_mm, self.obj.radius_mm))[0]
+        s = _rolling_geometry(
+            m, theta, _Circles(self.obj.center_mm[:, 0], self.obj.radius_mm[:, 0]), i
+        )[1]
+        out = []
+        for b in range(z.shape[0]):
+            out.append(
+                "the normal force turns to a pull" if z[b, self.nf] < -_TOL_EVENT
+                else "a joint returns to its stop" if np.any(m.elastic & (theta[b] < -_TOL_EVENT))
+                else "the contact runs off the link" if not 0.0 < s[b] < m.link_length_mm[i]
+                else "another link touches the object" if np.any(np.delete(gaps[b], i) < 0.0)
+                else ""
+            )  # fmt: skip
+        return out
 
-    def path(self, nodes) -> ContactPath:
-        return _single_path(self.m, self.th, self.free, nodes, self.obj, self.i)
+    def paths(self, nodes, event) -> list[ContactPath]:
+        out = []
+        for b in range(len(event)):
+            keep = [(t, z[b]) for t, z in nodes if event[b] is None or t < event[b][0]]
+            out.append(self._path(keep, b))
+        return out
 
-
-def _check_single(model, th, free, z, obj, i, where: str) -> None:
-    """The contact is still the only one: pushing, off the stops, on the link."""
-    nf = free.size
-    theta = th.copy()
-    theta[free] = z[:nf]
-    gaps = palmar_gaps(model, theta, obj)[0]
-    if z[nf] < -_TOL_EVENT:
-        raise ModelError(f"{where}: the normal force turns to a pull")
-    if np.any(model.elastic & (theta < -_TOL_EVENT)):
-        raise ModelError(f"{where}: a joint returns to its stop")
-    if not 0.0 < _rolling_geometry(model, theta, obj, i)[1] < model.link_length_mm[i]:
-        raise ModelError(f"{where}: the contact runs off the link")
-    if np.any(np.delete(gaps, i) < 0.0):
-        raise ModelError(f"{where}: another link touches the object")
-
-
-def _single_path(model, th, free, nodes, obj, i) -> ContactPath:
-    nf, n = free.size, model.n_joints
-    theta = np.repeat(th[None, :], len(nodes), axis=0)
-    force = np.zeros((len(nodes), n))
-    for k, (_, z) in enumerate(nodes):
-        theta[k, free] = z[:nf]
-        force[k, i] = z[nf]
-    tangent = np.zeros((len(nodes), n))
-    tangent[:, i] = _rolling_geometry(model, theta, obj, i)[1]
-    in_contact = np.zeros((len(nodes), n), dtype=bool)
-    in_contact[:, i] = True
-    return ContactPath(
-        ta_nmm=np.array([t for t, _ in nodes]),
-        theta_rad=theta,
-        theta_a_rad=theta @ model.transmission,
-        force_n=force,
-        tangent_mm=tangent,
-        in_contact=in_contact,
-        residual=np.zeros(len(nodes)),
-    )
+    def _path(self, nodes, b: int) -> ContactPath:
+        m, i, nf, n = self.m, self.i, self.nf, self.m.n_joints
+        theta = np.repeat(self.th[None, :], len(nodes), axis=0)
+        force = np.zeros((len(nodes), n))
+        for k, (_, z) in enumerate(nodes):
+            theta[k, self.free] = z[:nf]
+            force[k, i] = z[nf]
+        one = _Circles(self.obj.center_mm[b], self.obj.radius_mm[b])
+        tangent = np.zeros((len(nodes), n))
+        tangent[:, i] = _rolling_geometry(m, theta, one, i)[1]
+        in_contact = np.zeros((len(nodes), n), dtype=bool)
+        in_contact[:, i] = True
+        return ContactPath(
+            ta_nmm=np.array([t for t, _ in nodes]),
+            theta_rad=theta,
+            theta_a_rad=theta @ m.transmission,
+            force_n=force,
+            tangent_mm=tangent,
+            in_contact=in_contact,
+            residual=np.zeros(len(nodes)),
+        )
 
 
 # --------------------------------------------------------------------------------------
