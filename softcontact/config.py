@@ -263,7 +263,9 @@ class EstimateConfig:
     #: The finger keeps stiffening after first contact (docs/model.md §7): a secant over a
     #: window of W N·mm reads 1 + a·W times the first-contact K_c of the model's tables, a
     #: per N·mm of T_a, one value per phalanx of ``PHALANGES`` (MCP, PIP, DIP). Measured on
-    #: the quasi-static contact path (§6) and on an independent contact engine alike.
+    #: the quasi-static contact path (§6) and on an independent contact engine alike. On
+    #: the last link the estimator takes the rise from the model's own paths, per position
+    #: and mode (§9.1); the DIP value stands only where those have no path.
     kc_stiffening_per_nmm: tuple[float, ...] = (0.0, 0.015, 0.065)
     #: ... and the SD of a (object radius and position), per phalanx, per N·mm.
     kc_stiffening_sd_per_nmm: tuple[float, ...] = (0.005, 0.015, 0.016)

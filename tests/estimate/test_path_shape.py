@@ -12,6 +12,8 @@ noise-free T_a and θ_a; the last ones check the classifier's use of them.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -77,7 +79,7 @@ def test_limits_of_the_excess_and_the_ratio():
     one = CTX.dip_excess.ratio_at(17.0, SHORT, fr)
     assert np.allclose(one.sliding, 1.0) and np.allclose(one.sticking, 1.0)
     ratios = [CTX.dip_excess.ratio_at(17.0, w, fr) for w in (2.5, 3.5, LONG)]
-    for a, b in zip(ratios, ratios[1:], strict=False):
+    for a, b in itertools.pairwise(ratios):
         assert np.all(b.sliding[10:90] > a.sliding[10:90])
         assert np.all(b.sticking[10:90] > a.sticking[10:90])
     assert np.all(ratios[-1].sticking[10:90] + 0.05 < ratios[-1].sliding[10:90])
