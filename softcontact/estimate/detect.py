@@ -1201,20 +1201,32 @@ def window_excess(ctx: EstimatorContext, ta_nmm: float, window_nmm: float) -> di
     and on the last link the model's own contact paths (:meth:`.DipExcess.short_at`)
     wherever it has them."""
     a, a_sd = ctx.stiffening_per_link
-    nf = ctx.kc_table.fractions.size
-    slide = np.repeat((1.0 + a * window_nmm)[:, None], nf, axis=1)
-    slide_sd = np.repeat((a_sd * window_nmm)[:, None], nf, axis=1)
-    stick, stick_sd = slide.copy(), slide_sd.copy()
     last = ctx.dip_excess.short_at(ta_nmm, window_nmm, ctx.kc_table.fractions)
-    if last is not None:
-        slide[-1], slide_sd[-1] = last.sliding, last.sliding_sd
-        stick[-1], stick_sd[-1] = last.sticking, last.sticking_sd
+    slide, slide_sd, stick, stick_sd = _per_point(
+        ctx, 1.0 + a * window_nmm, a_sd * window_nmm, last
+    )
     return {
         "kc_excess": slide,
         "kc_excess_sd": slide_sd,
         "kc_excess_sticking": stick,
         "kc_excess_sticking_sd": stick_sd,
     }
+
+
+def _per_point(
+    ctx: EstimatorContext, per_link: FloatArray, per_link_sd: FloatArray, last
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(sliding, its SD, sticking, its SD), each (n_links, n_fractions): a per-link value and
+    SD for every position and both modes, the last link's from the model's paths
+    (``last``, a :class:`.WindowExcess`) where there are any."""
+    nf = ctx.kc_table.fractions.size
+    slide = np.repeat(np.asarray(per_link, dtype=float)[:, None], nf, axis=1)
+    slide_sd = np.repeat(np.asarray(per_link_sd, dtype=float)[:, None], nf, axis=1)
+    stick, stick_sd = slide.copy(), slide_sd.copy()
+    if last is not None:
+        slide[-1], slide_sd[-1] = last.sliding, last.sliding_sd
+        stick[-1], stick_sd[-1] = last.sticking, last.sticking_sd
+    return slide, slide_sd, stick, stick_sd
 
 
 def _path_ratio(
@@ -1230,14 +1242,11 @@ def _path_ratio(
     if last is None:
         return None
     a, a_sd = ctx.stiffening_per_link
-    nf = ctx.kc_table.fractions.size
-    lift = shape.window_nmm - window_nmm
-    per_link = (1.0 + a * shape.window_nmm) / (1.0 + a * window_nmm)
-    ratio = np.repeat(per_link[:, None], nf, axis=1)
-    ratio_sd = np.repeat((a_sd * lift / (1.0 + a * window_nmm))[:, None], nf, axis=1)
-    stick, stick_sd = ratio.copy(), ratio_sd.copy()
-    ratio[-1], ratio_sd[-1] = last.sliding, last.sliding_sd
-    stick[-1], stick_sd[-1] = last.sticking, last.sticking_sd
+    short = 1.0 + a * window_nmm
+    ratio, ratio_sd, stick, stick_sd = _per_point(
+        ctx, (1.0 + a * shape.window_nmm) / short, a_sd * (shape.window_nmm - window_nmm) / short,
+        last,
+    )  # fmt: skip
     floor = ctx.dip_excess.floor_sd_at(shape.window_nmm)
     return PathRatio(
         long_kc=shape.kc_nmm_per_rad,
