@@ -103,6 +103,29 @@ class Classification:
 
 
 @dataclass(frozen=True)
+class OpeningRatio:
+    """The opening's look at a contact (docs/model.md §9.2): the stiffness of the opening
+    branch over the closing's, measured over the same stretch of θ_a just above contact,
+    ``ratio`` ± ``ratio_sd``, with what each friction hypothesis predicts there
+    (``predicted``, (nμ, n_links, nf): 1 where the contact does not slip) and the model's
+    error ``model_sd``.
+
+    A contact that slipped while closing slides back on the opening with its friction
+    turned round, and reads K_c(−μ)/K_c(+μ) (0.5–0.9 on the DIP) there; a frictionless or
+    sticking contact retraces its path and reads 1. A slipping contact may stick again
+    before the opening reaches the stretch, so a slipping hypothesis allows anything from
+    its ratio to 1."""
+
+    ratio: float
+    ratio_sd: float
+    predicted: ArrayLike
+    model_sd: float
+    #: The share of slipping contacts that stick again before the opening reaches the
+    #: stretch, and so read what a contact that never slipped reads.
+    restick: float = 0.3
+
+
+@dataclass(frozen=True)
 class PathRatio:
     """A longer look at the path after contact (docs/model.md §7): the secant over a longer
     window, ``long_kc`` ± ``long_kc_sd`` (N·mm/rad), and its ratio to the K_c window's,
@@ -256,6 +279,18 @@ def model_friction_grid(
     fr = np.asarray(fractions, dtype=float)
     mus = [float(m) for m in friction_coefficients]
     kc_stick, ratio = model_sticking_grid(model, ta, fr)  # (nt, nl, nf)
+    slip = _slip_grid(model, ta, fr, mus)
+    mu_arr = np.asarray(mus)[None, :, None, None]
+    sticks = ratio[:, None] <= mu_arr
+    kc = np.where(sticks, kc_stick[:, None], slip)
+    return kc, sticks & (ratio[:, None] > 0)
+
+
+def _slip_grid(
+    model: FingerModel, ta: FloatArray, fr: FloatArray, mus: Sequence[float]
+) -> FloatArray:
+    """(nt, nμ, n_links, nf) K_c of a first contact slipping on the friction-cone edge with
+    each μ; a negative μ turns the friction round (the contact slipping back)."""
     theta = joint_angles(model, ta)
     C = np.where(free_joints(model, ta) | ~model.elastic, model.compliance, 0.0)
     zero = np.zeros(ta.size)
@@ -268,10 +303,30 @@ def model_friction_grid(
         c = fr[None, :] * model.link_length_mm[i]
         for k, mu in enumerate(mus):
             slip[:, k, i] = _slip_link(C, model.transmission, e, tn, tt, c, mu)
-    mu_arr = np.asarray(mus)[None, :, None, None]
-    sticks = ratio[:, None] <= mu_arr
-    kc = np.where(sticks, kc_stick[:, None], slip)
-    return kc, sticks & (ratio[:, None] > 0)
+    return slip
+
+
+def model_opening_ratio_grid(
+    model: FingerModel,
+    ta_nmm: NDArray[np.float64],
+    fractions: NDArray[np.float64],
+    friction_coefficients: Sequence[float],
+) -> NDArray[np.float64]:
+    """(nt, nμ, n_links, nf) what the opening's stiffness reads over the closing's just
+    above a first contact, per friction hypothesis (docs/model.md §9.2): 1 for a contact
+    that does not slip (frictionless, or sticking: both retrace their path), and
+    K_c(−μ)/K_c(+μ) for one slipping on the cone's edge, whose friction has turned round
+    when it slides back on the opening."""
+    ta = np.atleast_1d(np.asarray(ta_nmm, dtype=float))
+    fr = np.asarray(fractions, dtype=float)
+    mus = [float(m) for m in friction_coefficients]
+    _, needed = model_sticking_grid(model, ta, fr)  # (nt, nl, nf) friction ratio
+    slips = needed[:, None] > np.asarray(mus)[None, :, None, None]
+    ahead = _slip_grid(model, ta, fr, mus)
+    back = _slip_grid(model, ta, fr, [-m for m in mus])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(slips, back / ahead, 1.0)
+    return np.where(np.isfinite(ratio) & (ratio > 0), ratio, 1.0)
 
 
 def _interp_rows(table: FloatArray, ta_grid: FloatArray, ta_nmm: float) -> FloatArray:
@@ -309,6 +364,8 @@ class KcTable:
     friction_coefficients: tuple[float, ...] = ()
     kc_friction: NDArray[np.float64] | None = None  # (nt, nμ, n_links, nf)
     sticks_friction: NDArray[np.bool_] | None = None  # (nt, nμ, n_links, nf)
+    #: Opening over closing stiffness per friction hypothesis (:func:`model_opening_ratio_grid`).
+    opening_ratio: NDArray[np.float64] | None = None  # (nt, nμ, n_links, nf)
 
     @classmethod
     def build(
@@ -333,9 +390,9 @@ class KcTable:
         kc_stick, ratio = model_sticking_grid(model, ta, fractions)
         mus = tuple(float(m) for m in friction_coefficients)
         kc_mu, sticks_mu = model_friction_grid(model, ta, fractions, mus) if mus else (None, None)
-        return cls(
-            ta, kc, np.asarray(fractions, dtype=float), kc_stick, ratio, mus, kc_mu, sticks_mu
-        )
+        opening = model_opening_ratio_grid(model, ta, fractions, mus) if mus else None
+        fr = np.asarray(fractions, dtype=float)
+        return cls(ta, kc, fr, kc_stick, ratio, mus, kc_mu, sticks_mu, opening)
 
     def at(self, ta_nmm: float) -> NDArray[np.float64]:
         """(n_links, nf) sliding K_c at T_a (clamped to the grid)."""
@@ -358,6 +415,12 @@ class KcTable:
         i = min(max(round(float((ta_nmm - self.ta_nmm[0]) / step)), 0), self.ta_nmm.size - 1)
         return _interp_rows(self.kc_friction, self.ta_nmm, ta_nmm), self.sticks_friction[i]
 
+    def at_opening(self, ta_nmm: float) -> NDArray[np.float64]:
+        """(nμ, n_links, nf) opening over closing stiffness per friction hypothesis at T_a."""
+        if self.opening_ratio is None:
+            raise ModelError("this KcTable holds no friction grid (friction_coefficients)")
+        return _interp_rows(self.opening_ratio, self.ta_nmm, ta_nmm)
+
 
 # --------------------------------------------------------------------------------------
 # classify_kc, step by step. Arrays are (n_modes, n_links, n_fractions).
@@ -376,6 +439,59 @@ def _path_loglik(
     return log_likelihood((r.long_kc - long_pred) / long_sd, long_sd, dof) + log_likelihood(
         (r.ratio - pred) / ratio_sd, ratio_sd, dof
     )
+
+
+def _within_dip(
+    loglik: FloatArray,
+    path_ratio: PathRatio | None,
+    opening: OpeningRatio | None,
+    kc_grid: FloatArray,
+    rel_var: FloatArray,
+    sticks: NDArray[np.bool_],
+    dof: float,
+) -> FloatArray:
+    """The log-likelihood the DIP's position and mode are weighed with, once K_c has named
+    the DIP: the path shape's in place of K_c's (it holds K_c's information), and the
+    opening's beside it. Both are modelled on the last link alone, so they tell where on
+    the DIP and in which mode, not which phalanx."""
+    if path_ratio is not None:
+        loglik = _path_loglik(path_ratio, kc_grid, rel_var, sticks, dof)
+    if opening is not None:
+        if np.shape(opening.predicted) != kc_grid.shape:
+            raise ModelError(
+                f"opening.predicted has shape {np.shape(opening.predicted)}, "
+                f"the hypotheses {kc_grid.shape}"
+            )
+        loglik = loglik + _opening_loglik(opening)
+    return loglik
+
+
+def _opening_loglik(op: OpeningRatio) -> FloatArray:
+    """Log-likelihood of the opening's ratio under each hypothesis: a Gaussian about 1
+    where the contact does not slip. Where it slips, a mixture: with weight ``restick``
+    the same Gaussian (it stuck again), else a box from its predicted ratio up to 1 (it
+    slides back over some or all of the stretch) blurred by that Gaussian."""
+    pred = np.asarray(op.predicted, dtype=float)
+    sd = math.hypot(op.ratio_sd, op.model_sd)
+    z1 = (op.ratio - 1.0) / sd
+    still = math.exp(-0.5 * z1**2) / (sd * math.sqrt(2.0 * math.pi))
+    width = np.maximum(1.0 - pred, 1e-9)
+    box = (_norm_cdf(-z1) - _norm_cdf((pred - op.ratio) / sd)) / width
+    slip = op.restick * still + (1.0 - op.restick) * np.maximum(box, 0.0)
+    density = np.where(pred < 1.0 - 1e-9, slip, still)
+    return np.log(np.maximum(density, 1e-300))
+
+
+def _norm_cdf(z: ArrayLike) -> FloatArray:
+    """The standard normal CDF, elementwise, from erf by Abramowitz & Stegun 7.1.26
+    (|error| < 1.5e-7; vectorised, where math.erf is not)."""
+    x = np.asarray(z, dtype=float) / math.sqrt(2.0)
+    t = 1.0 / (1.0 + 0.3275911 * np.abs(x))
+    poly = np.zeros_like(t)
+    for a in (1.061405429, -1.453152027, 1.421413741, -0.284496736, 0.254829592):
+        poly = (poly + a) * t
+    erf = 1.0 - poly * np.exp(-x * x)
+    return 0.5 * (1.0 + np.sign(x) * erf)
 
 
 def _per_hypothesis(
@@ -603,6 +719,7 @@ def classify_kc(
     kc_excess_sticking: NDArray[np.float64] | None = None,
     kc_excess_sticking_sd: NDArray[np.float64] | None = None,
     path_ratio: PathRatio | None = None,
+    opening: OpeningRatio | None = None,
 ) -> Classification:
     """Posterior over contact modes, phalanges, best link and fraction for a measured K_c.
 
@@ -642,6 +759,9 @@ def classify_kc(
         over the DIP's hypotheses (the path is modelled on the last link only); the
         phalanx probabilities are K_c's, and the reported model K_c stays the K_c
         window's.
+    opening : the opening's stiffness over the closing's just above contact, with each
+        friction hypothesis's prediction ((nμ, n_links, nf), like ``friction_hypotheses``).
+        Weighed like ``path_ratio``: within the DIP, once K_c has named it.
     """
     fr = DEFAULT_FRACTIONS if fractions is None else np.asarray(fractions, dtype=float)
     if friction_hypotheses is not None:
@@ -691,13 +811,11 @@ def classify_kc(
     if overlap:
         profile = {p: float(np.exp(loglik[:, links[p]].max() - loglik.max())) for p in present}
         confidence = min(confidence, profile[best_p] / sum(profile.values()))
-    if path_ratio is not None and best_p == "DIP":
-        # The path's shape is modelled on the last link alone: it tells where on the DIP
-        # and in which mode, given the phalanx K_c named, not which phalanx.
+    if best_p == "DIP" and (path_ratio is not None or opening is not None):
         on = np.zeros(kc_grid.shape[1], dtype=bool)
         on[links["DIP"]] = True
-        shape = _path_loglik(path_ratio, kc_grid, rel_var, sticks, kc_error_dof)
-        loglik = np.where(possible & on[None, :, None], shape, -np.inf)
+        loglik = _within_dip(loglik, path_ratio, opening, kc_grid, rel_var, sticks, kc_error_dof)
+        loglik = np.where(possible & on[None, :, None], loglik, -np.inf)
         lp = loglik + logw
     mass = np.exp(lp - float(lp.max()))
     p_stick = float(mass[sticks].sum() / mass.sum())
