@@ -114,6 +114,7 @@ CONTACTS = pa.schema(
         ("p_dip_a", pa.float64()),  # p(position A | DIP) (null unless the call is DIP)
         ("contact_mode", pa.string()),  # sliding | sticking (null without contact)
         ("p_sticking", pa.float64()),  # posterior probability of the sticking hypothesis
+        ("opening_ratio", pa.float64()),  # opening / closing stiffness above contact
         ("contact_force_n", pa.float64()),  # Eq. 12 at the end of the K_c window
         # measured / model preshaping stiffness: K_c and ta_contact are divided by it
         ("gain_correction", pa.float64()),

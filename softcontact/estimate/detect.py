@@ -36,6 +36,10 @@ and the filtered actuation torque T_a and actuator angle θ_a. The steps:
    straight free curve (a breakpoint, a lag's transient): K_c is then left uncorrected.
    A detection whose K_c stays below ``min_stiffness_ratio`` × K_t was noise: the next
    candidate is tried.
+4b. **The opening** (:func:`_opening_ratio`): where the log opens the finger again, the
+   slope of T_a on θ_a on the opening over the closing's, on one stretch of θ_a just above
+   contact. A contact that slipped with friction slides back with its friction turned
+   round and opens softer; one that did not slip retraces its path (docs/model.md §9.2).
 5. **Classification** of K_c against the model tables at the contact configuration — the
    preshaping configuration at the measured θ_a, which the encoder knows better than the
    current knows T_a — in :mod:`softcontact.estimate.classify`; contact force from Eq. 12 at
@@ -54,7 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softcontact.config import PHALANGES, ActuatorConfig, EstimateConfig, PipelineConfig
-from softcontact.estimate.classify import KcTable, PathRatio, classify_kc
+from softcontact.estimate.classify import KcTable, OpeningRatio, PathRatio, classify_kc
 from softcontact.estimate.excess import MAX_EXCESS, DipExcess
 from softcontact.estimate.fitting import (
     HingeFit,
@@ -212,6 +216,10 @@ class FingerEstimate:
     #: explains K_c better (docs/model.md §9); None without contact.
     contact_mode: str | None = None
     p_sticking: float | None = None
+    #: The opening's stiffness over the closing's just above contact (docs/model.md §9.2):
+    #: 1 for a contact that retraces its path, below 1 for one that slipped; None where the
+    #: log has no opening that tells.
+    opening_ratio: float | None = None
     p_dip_a: float | None = None
     contact_force_n: float | None = None
     #: Measured over model preshaping stiffness (``self_calibrate``); K_c and T_a at contact
@@ -295,6 +303,12 @@ class ForwardMotion:
     #: sample step (s): with the lag they fix the noise correlation of ``traw``.
     noise_nmm: float = float("nan")
     step_s: float = float("nan")
+    #: The opening after the closing (:func:`_opening_samples`): indices into the log, θ_a
+    #: from the encoder and unfiltered T_a (lagged, friction sign −1) where the motor turns
+    #: back at a new minimum of θ_a. Empty where the log has no opening.
+    back_idx: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    back_th: FloatArray = field(default_factory=lambda: np.zeros(0))
+    back_ta: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -570,7 +584,33 @@ def _forward_motion(
         noise_nmm=noise,
         # Only the lag's noise correlation needs it (a median of every step of the log).
         step_s=median(np.diff(t)) if ctx.lag_s > 0 else float("nan"),
+        **_opening_samples(ctx, t, th_f, dirn, th_raw_all, traw_lag[i_end - i0 :], i_end),
     )
+
+
+def _opening_samples(
+    ctx: EstimatorContext,
+    t: FloatArray,
+    th_f: FloatArray,
+    dirn: FloatArray,
+    th_raw_all: FloatArray,
+    traw_after: FloatArray,
+    i_end: int,
+) -> dict[str, Any]:
+    """Step 1c: the opening after the closing's top, for :func:`_opening_ratio` — the
+    samples from ``i_end`` on where the motor turns back (friction sign −1) at a new
+    minimum of θ_a, as :func:`_forward_motion` takes the closing's."""
+    th_b, t_b = th_f[i_end:], t[i_end:]
+    if th_b.size < 2:
+        return {}
+    vel = np.empty_like(th_b)
+    vel[1:] = np.diff(th_b) / np.maximum(np.diff(t_b), 1e-12)
+    vel[0] = 0.0
+    raw = th_raw_all[i_end:]
+    back = (vel < -ctx.moving_velocity_rad_s) & (dirn[i_end:] < 0)
+    back &= raw <= np.minimum.accumulate(raw) + 2e-4
+    k = np.flatnonzero(back)
+    return {"back_idx": i_end + k, "back_th": raw[k], "back_ta": traw_after[k]}
 
 
 def _stiffness_scan(ctx: EstimatorContext, fm: ForwardMotion) -> StiffnessScan | str:
@@ -950,6 +990,79 @@ def _agrees(short: ContactMeasurement, long: ContactMeasurement, w: _Window) -> 
     return abs(long.kc_nmm_per_rad - short.kc_nmm_per_rad) <= 2.0 * se
 
 
+#: The stretch of the contact's θ_a span (from contact to the closing's top) where the
+#: opening is held against the closing (:func:`_opening_ratio`): above the contact's
+#: corner, below the top's turning point, where a slipping contact slides back.
+OPENING_STRETCH = (0.1, 0.45)
+#: A lagged finger leaves its contact on the opening τ·|dθ_a/dt| above the closing's
+#: contact angle (the contact lets go at the torque, the angle follows with the lag):
+#: the stretch starts this many times that above contact, and lapses where that leaves
+#: less than a third of it.
+OPENING_LAG_SPANS = 3.0
+#: Fewest samples on each branch of the stretch.
+OPENING_MIN_SAMPLES = 20
+#: The model error of the opening ratio: the independent engine's frictionless and
+#: sticking DIP contacts read 1.007 ± 0.059, measurement noise included (docs/model.md §9.2).
+OPENING_MODEL_SD = 0.06
+
+
+@dataclass(frozen=True)
+class OpeningMeasure:
+    """Step 4b's result: the opening branch's stiffness over the closing's on one stretch
+    of θ_a above contact, with its SD and the samples on each branch."""
+
+    ratio: float
+    ratio_sd: float
+    n_closing: int
+    n_opening: int
+
+
+def _opening_ratio(
+    ctx: EstimatorContext, fm: ForwardMotion, meas: ContactMeasurement
+) -> OpeningMeasure | None:
+    """Step 4b: the slope of T_a on θ_a on the opening over the closing's, on the stretch
+    :data:`OPENING_STRETCH` of the contact's θ_a span (raised past a lagged finger's
+    release); None where the log has no opening there, too few samples, or a stretch that
+    is not in contact (a contact lost before the top)."""
+    th_c = meas.theta_c_rad
+    span = float(fm.thraw.max()) - th_c
+    if fm.back_th.size < OPENING_MIN_SAMPLES or span <= 0:
+        return None
+    if window_room_nmm(fm, meas.kc_idx) < 2.0 * ctx.settings.kc_window_nmm:
+        return None
+    lo, hi = (th_c + f * span for f in OPENING_STRETCH)
+    if ctx.lag_s > 0:
+        lo = max(lo, th_c + OPENING_LAG_SPANS * ctx.lag_s * _opening_speed(fm, th_c, span))
+    if hi - lo < (OPENING_STRETCH[1] - OPENING_STRETCH[0]) / 3.0 * span:
+        return None
+    on = np.flatnonzero((fm.thraw >= lo) & (fm.thraw <= hi))
+    on = on[on >= meas.kc_idx]
+    back = np.flatnonzero((fm.back_th >= lo) & (fm.back_th <= hi))
+    if min(on.size, back.size) < OPENING_MIN_SAMPLES:
+        return None
+    closing = line_fit(fm.thraw[on], fm.traw[on])
+    opening = line_fit(fm.back_th[back], fm.back_ta[back])
+    k_c, k_o = closing.slope, opening.slope
+    if not (k_c > ctx.settings.min_stiffness_ratio * ctx.kt_nmm_per_rad and k_o > 0):
+        return None
+    sd_c = _branch_slope_sd(ctx, fm, fm.thraw[on], fm.idx[on], closing)
+    sd_o = _branch_slope_sd(ctx, fm, fm.back_th[back], fm.back_idx[back], opening)
+    ratio = k_o / k_c
+    return OpeningMeasure(
+        ratio, ratio * math.hypot(sd_c / k_c, sd_o / k_o), int(on.size), int(back.size)
+    )
+
+
+def _opening_speed(fm: ForwardMotion, th_c: float, span: float) -> float:
+    """|dθ_a/dt| of the opening across the contact's span (rad/s), from the time it took."""
+    mid = (fm.back_th >= th_c + 0.1 * span) & (fm.back_th <= th_c + 0.9 * span)
+    if mid.sum() < 2:
+        return 0.0
+    k, th = fm.back_idx[mid], fm.back_th[mid]
+    dt = (k[-1] - k[0]) * fm.step_s  # the log's median step: enough for a bound
+    return float((th[0] - th[-1]) / dt) if dt > 0 else 0.0
+
+
 def _fill_contact(
     est: FingerEstimate, ctx: EstimatorContext, fm: ForwardMotion, meas: ContactMeasurement
 ) -> None:
@@ -974,6 +1087,8 @@ def _fill_contact(
     est.kc_measured_nmm_per_rad = float(meas.kc_nmm_per_rad)
     est.kc_sd_nmm_per_rad = float(meas.kc_sd_nmm_per_rad)
     est.message = meas.note
+    opening = _opening_ratio(ctx, fm, meas)
+    est.opening_ratio = None if opening is None else opening.ratio
     _classify_into(
         est,
         ctx,
@@ -983,6 +1098,7 @@ def _fill_contact(
         meas.rise_nmm / g,
         meas.window_nmm,
         meas.shape,
+        opening,
     )
 
 
@@ -1026,11 +1142,11 @@ def _lagged_torques(
     """Filtered and unfiltered T_a (N·mm), friction-compensated by direction, each passed
     through the finger's lag (:func:`softcontact.signal.dynamics.first_order_lag`): the
     finger is on its quasi-static curve at the lagged torque. The unfiltered one from
-    sample ``i0`` on (the lag runs from the log's start), and the white-noise SD of the
-    unlagged one over the closing ``i0..i_end``."""
+    sample ``i0`` to the log's end (the lag runs from the log's start), and the white-noise
+    SD of the unlagged one over the closing ``i0..i_end``."""
     if ctx.lag_s <= 0:
-        traw = _raw_torque(ctx, cur[i0 : i_end + 1], dirn[i0 : i_end + 1])
-        return ta_f, traw, noise_sd(traw)
+        traw = _raw_torque(ctx, cur[i0:], dirn[i0:])
+        return ta_f, traw, noise_sd(traw[: i_end + 1 - i0])
     traw = _raw_torque(ctx, cur, dirn)
     noise = noise_sd(traw[i0 : i_end + 1])
     lagged = first_order_lag(traw, t, tau_s=ctx.lag_s)[i0:]
@@ -1048,9 +1164,14 @@ def _slope_sd(ctx: EstimatorContext, fm: ForwardMotion, sl: slice, fit: LineFit)
     own (residuals, AR(1)-inflated) and the one the current noise has through the lag
     (:func:`softcontact.estimate.fitting.slope_sd_lagged`): the residuals of a window only
     a few lag times long understate the lagged noise."""
-    known = slope_sd_lagged(
-        fm.thraw[sl], fm.idx[sl], sigma=fm.noise_nmm, step_s=fm.step_s, tau_s=ctx.lag_s
-    )
+    return _branch_slope_sd(ctx, fm, fm.thraw[sl], fm.idx[sl], fit)
+
+
+def _branch_slope_sd(
+    ctx: EstimatorContext, fm: ForwardMotion, th: FloatArray, idx: NDArray[np.int64], fit: LineFit
+) -> float:
+    """:func:`_slope_sd` of a fit on any samples (θ_a ``th`` at log indices ``idx``)."""
+    known = slope_sd_lagged(th, idx, sigma=fm.noise_nmm, step_s=fm.step_s, tau_s=ctx.lag_s)
     finite = [v for v in (fit.slope_sd, known) if not math.isnan(v)]
     return float(max(finite)) if finite else float("nan")
 
@@ -1132,10 +1253,11 @@ def _classify_into(
     d_ta_nmm: float,
     window_nmm: float,
     shape: PathShape | None = None,
+    opening: OpeningMeasure | None = None,
 ) -> None:
     """Phalanx, link, position and contact force of a K_c measured as the secant over
-    ``window_nmm`` after contact, with the contact's path shape where it was measured
-    (fills ``est``)."""
+    ``window_nmm`` after contact, with the contact's path shape and its opening where they
+    were measured (fills ``est``)."""
     cfg = ctx.settings
     model = ctx.model
     # The contact configuration is the preshaping one at the measured θ_a, with every joint
@@ -1155,6 +1277,7 @@ def _classify_into(
         fractions=ctx.kc_table.fractions,
         **window_excess(ctx, ta_lookup, window_nmm),
         path_ratio=_path_ratio(ctx, ta_lookup, window_nmm, shape),
+        opening=_opening_hypotheses(ctx, ta_lookup, opening),
         **_hypotheses(ctx, ta_lookup),
     )
     est.phalanx = cls.phalanx
@@ -1258,6 +1381,16 @@ def _path_ratio(
         sticking=stick,
         sticking_sd=np.hypot(stick_sd, floor),
     )
+
+
+def _opening_hypotheses(
+    ctx: EstimatorContext, ta_nmm: float, op: OpeningMeasure | None
+) -> OpeningRatio | None:
+    """The opening's ratio with what each friction hypothesis predicts for it; None without
+    one, or where only the frictionless contact is weighed (it predicts 1 everywhere)."""
+    if op is None or not ctx.kc_table.friction_coefficients:
+        return None
+    return OpeningRatio(op.ratio, op.ratio_sd, ctx.kc_table.at_opening(ta_nmm), OPENING_MODEL_SD)
 
 
 def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:

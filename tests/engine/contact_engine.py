@@ -544,6 +544,23 @@ def engine_path(engine: Engine, ta_contact: float, span: float, step: float = 0.
     return tas, np.array(ths)
 
 
+def engine_loop(engine: Engine, ta_contact: float, span: float, step: float = 0.05):
+    """The engine's quasi-static closing past contact by ``span`` N·mm and its opening back
+    to below contact, carrying the friction state: (T_a, θ_a) up, then (T_a, θ_a) down."""
+    eng = replace(engine, finger=replace(engine.finger, tau=0.0))
+    f = eng.finger
+    fr = Friction.none(f.n)
+    th = f.free_static(np.array([ta_contact - step]))[0]
+    up = ta_contact + np.arange(-step, span + step / 2, step)
+    down = up[::-1][1:]
+    ths = []
+    for T in np.concatenate([up, down]):
+        th, _, fr, _, _ = eng.step(th, 1.0, fr, ta=T, guess=(th, T))
+        ths.append(th @ f.X)
+    ths = np.array(ths)
+    return (up, ths[: up.size]), (down, ths[up.size :])
+
+
 def engine_kc(engine: Engine, ta_contact: float, span: float = 1.5, step: float = 0.05):
     """The engine's own quasi-static dT_a/dθ_a after contact (no lag): the secant over
     ``span`` N·mm from ``ta_contact`` and the tangent over its first ``step``."""

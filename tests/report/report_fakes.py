@@ -156,6 +156,7 @@ def build(root: Path, cases: list[Case], *, truth: bool = True) -> tuple[Path, P
             "p_dip_a": None,
             "contact_mode": "sliding" if detected else None,
             "p_sticking": 0.0 if detected else None,
+            "opening_ratio": None,
             "contact_force_n": None,
             "gain_correction": 1.0 if kc is not None else None,
             "message": "",
