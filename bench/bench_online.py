@@ -178,7 +178,9 @@ def _one(job: tuple) -> dict:
         out[f"us_{chunk}"] = (time.perf_counter() - t0) / s.t_s.size * 1e6
     contact = [e for e in ev if e.kind == "contact"]
     cls = [e for e in ev if e.kind == "classified"]
-    c = cls[0].data if cls else {}
+    # The verdict is the last call: ``reclassified`` after an opening that told, if any.
+    calls = [e for e in ev if e.kind in ("classified", "reclassified")]
+    c = calls[-1].data if calls else {}
     out.update(
         on_det=bool(c.get("contact_detected")),
         on_contact=bool(contact),

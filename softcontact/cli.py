@@ -561,14 +561,17 @@ def _event_text(ev: Any) -> str:
     head = f"{d['emitted_at_s']:.3f} {d['finger']} closing {d['closing']}: {d['event']}"
     if d["event"] == "contact":
         return f"{head} at t = {d['t_s']:.3f} s, T_a {d['ta_nmm']:.2f} N·mm"
-    if d["event"] == "classified" and d.get("contact_detected"):
+    call = d["event"] in ("classified", "reclassified")
+    if call and d.get("contact_detected"):
         pos = f" {d['dip_position']}" if d.get("dip_position") else ""
+        opening = d.get("opening_ratio")
+        seen = f", opening {opening:.2f}" if opening is not None else ""
         return (
             f"{head} {d['phalanx']}{pos} (link {d['link']}, fraction "
-            f"{d['position_fraction']:.2f}), K_c {d['kc_measured_nmm_per_rad']:.1f} N·mm/rad, "
-            f"confidence {d['confidence']:.2f}, {d['status']}"
+            f"{d['position_fraction']:.2f}), K_c {d['kc_measured_nmm_per_rad']:.1f} N·mm/rad"
+            f"{seen}, confidence {d['confidence']:.2f}, {d['status']}"
         )
-    if d["event"] == "classified":
+    if call:
         return f"{head} no contact after all ({d['status']})"
     return head
 

@@ -104,6 +104,12 @@ class _Closing:
     still: int = 0  # samples since the motor last turned forward
     #: T_a (N·mm) of the next breakaway look; inf once no contact there can be found.
     next_look_nmm: float = math.inf
+    #: The call of the ``classified`` event (:data:`_CALL` of its row).
+    call: tuple = ()
+
+
+#: The columns whose change makes an opening's estimate a ``reclassified`` event.
+_CALL = ("contact_detected", "phalanx", "link", "dip_position", "contact_mode", "status")
 
 
 class OnlineEstimator:
@@ -258,7 +264,8 @@ class OnlineEstimator:
     def _release(self, i: int) -> None:
         c = self._closing
         if c is not None:
-            self._final(i)
+            if not self._final(i):
+                self._with_opening(c, i)
             self._emit("released", i, {"t_s": float(self._buf.view("t", i, i + 1)[0])})
         self._closing = None
         self._fall = i
@@ -427,11 +434,12 @@ class OnlineEstimator:
             return 0.0
         return nmm if _measure_contact(self.ctx, fm, k, nmm).outcome == "too_short" else 0.0
 
-    def _final(self, i: int) -> None:
-        """The closing ends (release or end of stream): its estimate on everything it had."""
+    def _final(self, i: int) -> bool:
+        """The closing ends (release or end of stream): its estimate on everything it had,
+        if it was not classified yet (then True)."""
         c = self._closing
         if c is None or c.classified:
-            return
+            return False
         est, _ = self._estimate(c, i)
         if est.contact_detected and not c.contact:
             c.contact = True
@@ -447,10 +455,26 @@ class OnlineEstimator:
             )
         if c.contact:
             self._classified(c, i, est)
+        return True
+
+    def _with_opening(self, c: _Closing, i: int) -> None:
+        """A classified closing has opened: the offline estimate on the closing and its
+        opening, ``reclassified`` where the opening was measured and changed the call
+        (docs/model.md §9.2: it tells a contact that slipped with friction from one that
+        did not, which the K_c window alone may not)."""
+        if not c.classified:
+            return
+        est, _ = self._estimate(c, i)
+        row = est.row()
+        if est.opening_ratio is None or tuple(row[k] for k in _CALL) == c.call:
+            return
+        row["t_s"] = row.pop("t_contact_s")
+        self._emit("reclassified", i, row)
 
     def _classified(self, c: _Closing, i: int, est: FingerEstimate) -> None:
         c.classified = True
         row = est.row()
+        c.call = tuple(row[k] for k in _CALL)
         row["t_s"] = row.pop("t_contact_s")
         self._emit("classified", i, row)
 

@@ -16,8 +16,10 @@ class Event:
 
     ``kind`` is ``contact`` (the stiffness jump is confirmed: ``t_s``, ``ta_nmm``,
     ``theta_a_rad`` of the estimated contact instant), ``classified`` (the K_c window is
-    complete: the offline estimator's columns of contacts.parquet on the closing so far) or
-    ``released`` (the finger opened). ``emitted_at_s`` is the time stamp of the last sample
+    complete: the offline estimator's columns of contacts.parquet on the closing so far),
+    ``reclassified`` (the finger opened and its opening changed the call: the same
+    columns on the closing with its opening, as ``estimate`` gives them) or ``released``
+    (the finger opened). ``emitted_at_s`` is the time stamp of the last sample
     seen when the event was emitted; ``sample`` that sample's 0-based index in the finger's
     stream; ``closing`` the 0-based closing of the stream it belongs to.
     """
