@@ -275,15 +275,37 @@ def model_friction_grid(
     matching "sticks" mask (True where the contact sticks and sticking differs from sliding,
     i.e. the ratio is > 0).
     """
+    kc, sticks, _ = _friction_tables(model, ta_nmm, fractions, friction_coefficients)
+    return kc, sticks
+
+
+def _friction_tables(
+    model: FingerModel,
+    ta_nmm: ArrayLike,
+    fractions: ArrayLike,
+    friction_coefficients: Sequence[float],
+    *,
+    opening: bool = False,
+    sticking: tuple[FloatArray, FloatArray] | None = None,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray | None]:
+    """:func:`model_friction_grid`'s K_c and sticks mask and, with ``opening``,
+    :func:`model_opening_ratio_grid`'s ratios, from one sticking grid (``sticking``, if the
+    caller has it) and one forward slipping grid."""
     ta = np.atleast_1d(np.asarray(ta_nmm, dtype=float))
     fr = np.asarray(fractions, dtype=float)
     mus = [float(m) for m in friction_coefficients]
-    kc_stick, ratio = model_sticking_grid(model, ta, fr)  # (nt, nl, nf)
-    slip = _slip_grid(model, ta, fr, mus)
+    kc_stick, ratio = model_sticking_grid(model, ta, fr) if sticking is None else sticking
+    ahead = _slip_grid(model, ta, fr, mus)
     mu_arr = np.asarray(mus)[None, :, None, None]
-    sticks = ratio[:, None] <= mu_arr
-    kc = np.where(sticks, kc_stick[:, None], slip)
-    return kc, sticks & (ratio[:, None] > 0)
+    held = ratio[:, None] <= mu_arr
+    kc = np.where(held, kc_stick[:, None], ahead)
+    back_over_ahead = None
+    if opening:
+        back = _slip_grid(model, ta, fr, [-m for m in mus])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(ratio[:, None] > mu_arr, back / ahead, 1.0)
+        back_over_ahead = np.where(np.isfinite(r) & (r > 0), r, 1.0)
+    return kc, held & (ratio[:, None] > 0), back_over_ahead
 
 
 def _slip_grid(
@@ -317,16 +339,9 @@ def model_opening_ratio_grid(
     that does not slip (frictionless, or sticking: both retrace their path), and
     K_c(−μ)/K_c(+μ) for one slipping on the cone's edge, whose friction has turned round
     when it slides back on the opening."""
-    ta = np.atleast_1d(np.asarray(ta_nmm, dtype=float))
-    fr = np.asarray(fractions, dtype=float)
-    mus = [float(m) for m in friction_coefficients]
-    _, needed = model_sticking_grid(model, ta, fr)  # (nt, nl, nf) friction ratio
-    slips = needed[:, None] > np.asarray(mus)[None, :, None, None]
-    ahead = _slip_grid(model, ta, fr, mus)
-    back = _slip_grid(model, ta, fr, [-m for m in mus])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(slips, back / ahead, 1.0)
-    return np.where(np.isfinite(ratio) & (ratio > 0), ratio, 1.0)
+    ratio = _friction_tables(model, ta_nmm, fractions, friction_coefficients, opening=True)[2]
+    assert ratio is not None
+    return ratio
 
 
 def _interp_rows(table: FloatArray, ta_grid: FloatArray, ta_nmm: float) -> FloatArray:
@@ -389,8 +404,11 @@ class KcTable:
         )
         kc_stick, ratio = model_sticking_grid(model, ta, fractions)
         mus = tuple(float(m) for m in friction_coefficients)
-        kc_mu, sticks_mu = model_friction_grid(model, ta, fractions, mus) if mus else (None, None)
-        opening = model_opening_ratio_grid(model, ta, fractions, mus) if mus else None
+        kc_mu = sticks_mu = opening = None
+        if mus:
+            kc_mu, sticks_mu, opening = _friction_tables(
+                model, ta, fractions, mus, opening=True, sticking=(kc_stick, ratio)
+            )
         fr = np.asarray(fractions, dtype=float)
         return cls(ta, kc, fr, kc_stick, ratio, mus, kc_mu, sticks_mu, opening)
 
