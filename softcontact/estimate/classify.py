@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import ndtr
 
 from softcontact.config import PHALANGES
 from softcontact.errors import ModelError
@@ -494,22 +495,10 @@ def _opening_loglik(op: OpeningRatio) -> FloatArray:
     z1 = (op.ratio - 1.0) / sd
     still = math.exp(-0.5 * z1**2) / (sd * math.sqrt(2.0 * math.pi))
     width = np.maximum(1.0 - pred, 1e-9)
-    box = (_norm_cdf(-z1) - _norm_cdf((pred - op.ratio) / sd)) / width
+    box = (ndtr(-z1) - ndtr((pred - op.ratio) / sd)) / width
     slip = op.restick * still + (1.0 - op.restick) * np.maximum(box, 0.0)
     density = np.where(pred < 1.0 - 1e-9, slip, still)
     return np.log(np.maximum(density, 1e-300))
-
-
-def _norm_cdf(z: ArrayLike) -> FloatArray:
-    """The standard normal CDF, elementwise, from erf by Abramowitz & Stegun 7.1.26
-    (|error| < 1.5e-7; vectorised, where math.erf is not)."""
-    x = np.asarray(z, dtype=float) / math.sqrt(2.0)
-    t = 1.0 / (1.0 + 0.3275911 * np.abs(x))
-    poly = np.zeros_like(t)
-    for a in (1.061405429, -1.453152027, 1.421413741, -0.284496736, 0.254829592):
-        poly = (poly + a) * t
-    erf = 1.0 - poly * np.exp(-x * x)
-    return 0.5 * (1.0 + np.sign(x) * erf)
 
 
 def _per_hypothesis(

@@ -3,8 +3,6 @@ second formulation, and how the classifier weighs a measured ratio."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -12,7 +10,6 @@ from softcontact.config import load_pipeline
 from softcontact.errors import ModelError
 from softcontact.estimate.classify import (
     OpeningRatio,
-    _norm_cdf,
     classify_kc,
     model_friction_grid,
     model_opening_ratio_grid,
@@ -50,12 +47,6 @@ def test_prediction_limits():
     _, sticks = model_friction_grid(MODEL, np.array([21.0]), FR, (0.6,))
     held = model_opening_ratio_grid(MODEL, np.array([21.0]), FR, (0.6,))[0, 0]
     assert np.all(held[sticks[0, 0]] == 1.0)
-
-
-def test_norm_cdf_matches_erf():
-    z = np.linspace(-7, 7, 301)
-    want = [0.5 * (1 + math.erf(v / math.sqrt(2))) for v in z]
-    np.testing.assert_allclose(_norm_cdf(z), want, atol=2e-7)
 
 
 def _call(kc: float, ratio: float | None) -> float:
