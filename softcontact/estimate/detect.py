@@ -835,11 +835,12 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
                 meas, window = other, longer
     if meas.outcome != "ok" or cp.hi <= cp.lo:
         return replace(meas, shape=shape)
-    spread = _instant_spread(ctx, fm, cp, window)
+    ends = tuple(_pre_contact(ctx, fm, i) for i in (cp.lo, cp.hi))  # shared by the windows
+    spread = _instant_spread(ctx, fm, ends, window)
     if shape is not None:
         # The instant moves the short secant more than the long one: both SDs take theirs.
-        s_spread = spread if window is base else _instant_spread(ctx, fm, cp, base)
-        l_spread = _instant_spread(ctx, fm, cp, _Window(shape.window_nmm))
+        s_spread = spread if window is base else _instant_spread(ctx, fm, ends, base)
+        l_spread = _instant_spread(ctx, fm, ends, _Window(shape.window_nmm))
         shape = replace(
             shape,
             kc_sd_nmm_per_rad=math.hypot(shape.kc_sd_nmm_per_rad, l_spread),
@@ -849,11 +850,14 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
     return replace(meas, kc_sd_nmm_per_rad=sd, shape=shape)
 
 
-def _instant_spread(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint, w: _Window) -> float:
+def _instant_spread(
+    ctx: EstimatorContext, fm: ForwardMotion, ends: tuple[PreContact, ...], w: _Window
+) -> float:
     """Half the difference of the K_c measured over ``w`` from the first and the last
-    candidate instant (0 where either cannot be measured)."""
-    ends = [_measure_at(ctx, fm, i, w) for i in (cp.lo, cp.hi)]
-    kcs = [e.kc_nmm_per_rad for e in ends if e.outcome != "too_short"]
+    candidate instant (``ends``: their :func:`_pre_contact`; 0 where either cannot be
+    measured)."""
+    meas = [_measure_at(ctx, fm, e.kc_idx, w, e) for e in ends]
+    kcs = [e.kc_nmm_per_rad for e in meas if e.outcome != "too_short"]
     if len(kcs) < 2 or not all(math.isfinite(k) for k in kcs):
         return 0.0
     return 0.5 * abs(kcs[1] - kcs[0])

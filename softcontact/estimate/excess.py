@@ -67,6 +67,9 @@ _POINTS = 60
 #: a bound that lets the estimator skip the long window where it cannot win.
 MAX_EXCESS = 1.35
 
+#: How many (grid torque, window) excess statistics a :class:`DipExcess` keeps.
+_LONG_KEPT = 4096
+
 FloatArray = NDArray[np.float64]
 #: The contact modes of :class:`WindowExcess`, in the order its paths are traced.
 _MODES = ("sliding", "sticking")
@@ -104,6 +107,7 @@ class DipExcess:
     floor_sd: float
     _paths: dict[int, list] = field(default_factory=dict, repr=False)
     _short: dict[tuple[int, float], tuple] = field(default_factory=dict, repr=False)
+    _long: dict[tuple[int, float], tuple[float, float]] = field(default_factory=dict, repr=False)
 
     def short_at(
         self, tc_nmm: float, window_nmm: float, fractions: FloatArray
@@ -188,13 +192,19 @@ class DipExcess:
         return share * self.floor_sd
 
     def _stats(self, k: int, window_nmm: float) -> tuple[float, float]:
-        tc = k * GRID_NMM
-        ratios = [
-            _secant(p, tc, window_nmm) / _secant(p, tc, self.base_nmm) for p in self._traced(k)
-        ]
-        if not ratios:
-            return math.nan, math.nan
-        return float(np.mean(ratios)), float(np.std(ratios))
+        """(mean, SD) over the paths at grid torque ``k`` of the secant over ``window_nmm``
+        to the ``base_nmm`` one; kept, as the paths are (most contacts take the full
+        window, so a run meets a few dozen keys; at most ``_LONG_KEPT`` are kept)."""
+        key = (k, round(window_nmm, 9))
+        if key not in self._long:
+            if len(self._long) >= _LONG_KEPT:
+                self._long.pop(next(iter(self._long)))
+            tc = k * GRID_NMM
+            paths = self._traced(k)
+            ratios = [_secant(p, tc, window_nmm) / _secant(p, tc, self.base_nmm) for p in paths]
+            stats = (float(np.mean(ratios)), float(np.std(ratios))) if ratios else (math.nan,) * 2
+            self._long[key] = stats
+        return self._long[key]
 
     def _traced(self, k: int) -> list:
         if k not in self._paths:
