@@ -74,13 +74,15 @@ class DetectorSettings:
 
 def _slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Least-squares slope of y on x and its standard error."""
-    xm = x - x.mean()
+    n = x.size
+    # x.sum() / n is x.mean() to the bit (the same sum and division), without its overhead:
+    # the detector takes four slopes a grid point.
+    xm = x - x.sum() / n
     sxx = float(xm @ xm)
     if sxx <= 0:
         return math.nan, math.inf
-    ym = y - y.mean()
+    ym = y - y.sum() / n
     b = float(xm @ ym) / sxx
-    n = x.size
     rss = float(ym @ ym) - b * b * sxx
     return b, math.sqrt(max(rss, 0.0) / max(n - 2, 1) / sxx)
 
