@@ -568,7 +568,7 @@ def _forward_motion(
     thf = th_f[idx]
     # Time in motion: pauses collapse to one sample interval, so θ_a(t) stays one line.
     dt = np.diff(tt)
-    step = median(dt) if dt.size else 0.0
+    step = median(dt, few_values=True) if dt.size else 0.0
     t_move = np.concatenate([[0.0], np.cumsum(np.minimum(dt, 1.5 * step))])
     r0 = _scan_start(thf, ctx.theta_break_rad)
     return ForwardMotion(
@@ -583,7 +583,7 @@ def _forward_motion(
         r0=r0,
         noise_nmm=noise,
         # Only the lag's noise correlation needs it (a median of every step of the log).
-        step_s=median(np.diff(t)) if ctx.lag_s > 0 else float("nan"),
+        step_s=median(np.diff(t), few_values=True) if ctx.lag_s > 0 else float("nan"),
         **_opening_samples(ctx, t, th_f, dirn, th_raw_all, traw_lag[i_end - i0 :], i_end),
     )
 
