@@ -328,8 +328,7 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
         finger = rec["finger"]
         model = cfg.model_for(finger)
         fcfg = cfg if model is cfg.finger else cfg.replace(finger=model)
-        sub = table.filter(pa.compute.equal(table.column("finger"), finger))
-        sub = sub.sort_by("t_s")
+        sub = _finger_samples(table, finger)
         if task.rederive:
             sub = _rederived(sub, fcfg)
         c0 = time.perf_counter()
@@ -341,6 +340,19 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
     if traces:
         write_partition(task.traces_dir, log_id, pa.concat_tables(traces))
     return EstimateDone(rows, compute)
+
+
+def _finger_samples(table: pa.Table, finger: str) -> pa.Table:
+    """One finger's rows of a log's SAMPLES table, in time order (a stable sort, so rows
+    of one time keep their order). Most logs hold one finger, already in time order:
+    those are returned as they are, without the filter's and the sort's copies."""
+    col = table.column("finger")
+    if col.null_count or not pa.compute.all(pa.compute.equal(col, finger)).as_py():
+        table = table.filter(pa.compute.equal(col, finger))
+    t = table.column("t_s").to_numpy()
+    if t.size > 1 and not bool(np.all(t[1:] >= t[:-1])):
+        table = table.sort_by("t_s")
+    return table
 
 
 def _estimate_crashed(task: EstimateTask, reason: str) -> EstimateDone:

@@ -168,3 +168,26 @@ def test_odd_log_ids_survive_partitioning(tmp_path, log_id):
     run_estimate(ing, CFG, tmp_path / "e")
     df = pq.read_table(tmp_path / "e" / "contacts.parquet").to_pandas()
     assert df["log_id"].tolist() == [log_id]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_fingers_samples_are_pyarrows_filter_and_stable_sort(seed):
+    # One finger in time order (returned as it is), several fingers, missing fingers, time
+    # out of order and ties: the rows pyarrow's filter and (stable) sort_by give.
+    from softcontact.estimate.commands import _finger_samples
+
+    rng = np.random.default_rng(seed)
+    for case in range(60):
+        n = int(rng.integers(0, 40))
+        names = ["index", "thumb", None] if case % 3 == 0 else ["index"]
+        t = np.round(rng.uniform(0.0, 2.0, n), 1)
+        t = t if case % 2 else np.sort(t)
+        tbl = pa.table(
+            {
+                "finger": pa.array(rng.choice(names, size=n).tolist(), pa.string()),
+                "t_s": t,
+                "row": np.arange(n),
+            }
+        )
+        want = tbl.filter(pa.compute.equal(tbl.column("finger"), "index")).sort_by("t_s")
+        assert _finger_samples(tbl, "index").equals(want)
