@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import lfilter
 
 __all__ = ["first_order_lag", "first_order_lag_adjoint"]
 
@@ -65,6 +64,8 @@ def first_order_lag(x: ArrayLike, t_s: ArrayLike, *, tau_s: float) -> FloatArray
     dt = np.diff(t)
     step = float(np.median(dt))
     if float(np.max(np.abs(dt - step))) <= _UNIFORM * step:
+        from scipy.signal import lfilter  # 0.9 s to import: only a lagged finger needs it
+
         a = float(np.exp(-step / tau_s))
         c = tau_s * (1.0 - a) / step
         y, _ = lfilter([1.0 - c, c - a], [1.0, -a], xv, zi=[a * xv[0]])
@@ -90,6 +91,8 @@ def first_order_lag_adjoint(w: ArrayLike, *, step_s: float, tau_s: float) -> Flo
     wv = np.asarray(w, dtype=np.float64)
     if tau_s <= 0 or wv.size < 2:
         return wv.copy()
+    from scipy.signal import lfilter
+
     a = float(np.exp(-step_s / tau_s))
     c = tau_s * (1.0 - a) / step_s
     return np.asarray(lfilter([1.0 - c, c - a], [1.0, -a], wv[::-1])[::-1], dtype=np.float64)

@@ -117,3 +117,26 @@ def test_ingest_path_does_not_import_scipy_signal():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_estimate_path_of_a_lag_free_finger_does_not_import_scipy_signal():
+    # Its import costs most of the estimate's start-up (each pool worker's too); only the
+    # lag filter of a lagged finger needs it.
+    code = (
+        "import sys\n"
+        "from softcontact.config import load_pipeline\n"
+        "from softcontact.estimate import EstimatorContext, estimate_finger\n"
+        "from softcontact.estimate.commands import run_estimate\n"
+        "from softcontact.signal.actuation import actuation_arrays\n"
+        "from softcontact.sim.commands import simulate_closing\n"
+        "cfg = load_pipeline()\n"
+        "assert cfg.finger.lag_time_constant_s == 0\n"
+        "log = simulate_closing(cfg, link=7, fraction=0.5, ta_contact_nmm=17.0, radius_mm=8.0, seed=3)\n"
+        "a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)\n"
+        "est = estimate_finger(log.t_s, log.current_a, log.position_rad, a['ta_nmm'],\n"
+        "    a['theta_a_rad'], a['direction'], ctx=EstimatorContext.from_pipeline(cfg))\n"
+        "assert est.phalanx == 'DIP', est.phalanx\n"
+        "print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
