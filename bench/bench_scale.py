@@ -124,9 +124,16 @@ def _sample(pid: int) -> tuple[float, float] | None:
     return hwm / 1024.0, (int(fields[11]) + int(fields[12])) / _TICK
 
 
-def _watch(proc: subprocess.Popen, seen: dict[int, list], done: threading.Event) -> None:
-    """Record parent, peak RSS and CPU of ``proc``'s descendants while it runs."""
+def _watch(
+    proc: subprocess.Popen, seen: dict[int, list], main: list[float], done: threading.Event
+) -> None:
+    """Record parent, peak RSS and CPU of ``proc``'s descendants while it runs, and in
+    ``main`` the peak RSS of ``proc`` itself. (Its ``ru_maxrss`` would not do: Linux carries
+    the forking parent's peak across the exec, so it reads the benchmark's own size.)"""
     while not done.is_set():
+        got = _sample(proc.pid)
+        if got is not None:
+            main[0] = max(main[0], got[0])
         for pid, ppid in _tree(proc.pid).items():
             got = _sample(pid)
             if got is not None:
@@ -140,11 +147,12 @@ def timed(args: list[str]) -> dict:
     (the processes started by the pool's forkserver, or the main process alone)."""
     cmd = [sys.executable, "-m", "softcontact.cli", *args]
     seen: dict[int, list] = {}
+    main = [0.0]
     done = threading.Event()
     t0 = time.perf_counter()
     with tempfile.TemporaryFile() as err:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
-        watcher = threading.Thread(target=_watch, args=(proc, seen, done), daemon=True)
+        watcher = threading.Thread(target=_watch, args=(proc, seen, main, done), daemon=True)
         watcher.start()
         _, rusage = _wait(proc)
         wall = time.perf_counter() - t0
@@ -159,7 +167,7 @@ def timed(args: list[str]) -> dict:
     return {
         "wall": wall,
         "cpu": cpu,
-        "main_mb": rusage.ru_maxrss / 1024.0,
+        "main_mb": main[0],
         "worker_mb": workers,
     }
 
