@@ -103,9 +103,15 @@ def test_bad_arguments():
         sosfiltfilt(butter_lowpass_sos(2, 25.0, 1000.0), np.zeros(5), padlen=5)
 
 
+def _scipy_signal_loaded_after(code: str) -> str:
+    """The scipy.signal modules a fresh interpreter has loaded after running ``code``."""
+    code += "import sys\nprint(sorted(m for m in sys.modules if m.startswith('scipy.signal')))\n"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
 def test_ingest_path_does_not_import_scipy_signal():
     code = (
-        "import sys\n"
         "from softcontact.config import load_pipeline\n"
         "from softcontact.ingest import read_log\n"
         "from softcontact.ingest.commands import run_ingest\n"
@@ -113,17 +119,14 @@ def test_ingest_path_does_not_import_scipy_signal():
         "import numpy as np\n"
         "t = np.arange(2000) / 1000.0\n"
         "actuation_arrays(t, np.full(t.size, 0.05), np.linspace(0, 5, t.size), load_pipeline())\n"
-        "print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
+    assert _scipy_signal_loaded_after(code) == "[]"
 
 
 def test_estimate_path_of_a_lag_free_finger_does_not_import_scipy_signal():
     # Its import costs most of the estimate's start-up (each pool worker's too); only the
     # lag filter of a lagged finger needs it.
     code = (
-        "import sys\n"
         "from softcontact.config import load_pipeline\n"
         "from softcontact.estimate import EstimatorContext, estimate_finger\n"
         "from softcontact.estimate.commands import run_estimate\n"
@@ -131,12 +134,11 @@ def test_estimate_path_of_a_lag_free_finger_does_not_import_scipy_signal():
         "from softcontact.sim.commands import simulate_closing\n"
         "cfg = load_pipeline()\n"
         "assert cfg.finger.lag_time_constant_s == 0\n"
-        "log = simulate_closing(cfg, link=7, fraction=0.5, ta_contact_nmm=17.0, radius_mm=8.0, seed=3)\n"
+        "log = simulate_closing(\n"
+        "    cfg, link=7, fraction=0.5, ta_contact_nmm=17.0, radius_mm=8.0, seed=3)\n"
         "a = actuation_arrays(log.t_s, log.current_a, log.position_rad, cfg)\n"
         "est = estimate_finger(log.t_s, log.current_a, log.position_rad, a['ta_nmm'],\n"
         "    a['theta_a_rad'], a['direction'], ctx=EstimatorContext.from_pipeline(cfg))\n"
         "assert est.phalanx == 'DIP', est.phalanx\n"
-        "print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
+    assert _scipy_signal_loaded_after(code) == "[]"
