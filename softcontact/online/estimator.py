@@ -468,15 +468,18 @@ class OnlineEstimator:
         row = est.row()
         if est.opening_ratio is None or tuple(row[k] for k in _CALL) == c.call:
             return
-        row["t_s"] = row.pop("t_contact_s")
-        self._emit("reclassified", i, row)
+        self._emit_row("reclassified", i, row)
 
     def _classified(self, c: _Closing, i: int, est: FingerEstimate) -> None:
         c.classified = True
         row = est.row()
         c.call = tuple(row[k] for k in _CALL)
+        self._emit_row("classified", i, row)
+
+    def _emit_row(self, kind: str, i: int, row: dict[str, Any]) -> None:
+        """An event carrying offline's contacts row, its contact instant as ``t_s``."""
         row["t_s"] = row.pop("t_contact_s")
-        self._emit("classified", i, row)
+        self._emit(kind, i, row)
 
 
 def _slowing_instant(fm: ForwardMotion, found: int, pre: int, around: int) -> int | None:
