@@ -32,7 +32,9 @@ The paths of a grid torque are traced the first time a contact needs them and ke
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,8 +69,8 @@ _POINTS = 60
 #: a bound that lets the estimator skip the long window where it cannot win.
 MAX_EXCESS = 1.35
 
-#: How many (grid torque, window) excess statistics a :class:`DipExcess` keeps.
-_LONG_KEPT = 4096
+#: How many statistics per (grid torque, window) each store of a :class:`DipExcess` keeps.
+_STATS_KEPT = 4096
 
 FloatArray = NDArray[np.float64]
 #: The contact modes of :class:`WindowExcess`, in the order its paths are traced.
@@ -106,7 +108,7 @@ class DipExcess:
     #: Model error of the excess beyond its spread (``long_window_excess_sd``).
     floor_sd: float
     _paths: dict[int, list] = field(default_factory=dict, repr=False)
-    _short: dict[tuple[int, float], tuple] = field(default_factory=dict, repr=False)
+    _short: dict[tuple, tuple] = field(default_factory=dict, repr=False)
     _long: dict[tuple[int, float], tuple[float, float]] = field(default_factory=dict, repr=False)
 
     def short_at(
@@ -152,26 +154,29 @@ class DipExcess:
         over ``window_nmm`` to the one over ``over_nmm`` (None: to the first-contact K_c),
         or None where no path of that mode was traced."""
         key = (k, round(window_nmm, 9), over_nmm)
-        if key not in self._short:
-            tc = k * GRID_NMM
-            paths = _short_paths_at(self.model, tc, self.full_nmm + 0.1)
-            stats = []
-            for mode in _MODES:
-                fr, mean, sd = [], [], []
-                for fraction, by_mode in paths.items():
-                    ratios = [
-                        _secant(p, tc, window_nmm)
-                        / (kc0 if over_nmm is None else _secant(p, tc, over_nmm))
-                        for p, kc0 in by_mode[mode]
-                        if p.ta_nmm[-1] >= tc + window_nmm - 1e-6
-                    ]
-                    if ratios:
-                        fr.append(fraction)
-                        mean.append(float(np.mean(ratios)))
-                        sd.append((max(ratios) - min(ratios)) / math.sqrt(12.0))
-                stats.append((np.array(fr), np.array(mean), np.array(sd)) if fr else None)
-            self._short[key] = tuple(stats)
-        return self._short[key]
+        return _kept(
+            self._short, key, _STATS_KEPT, lambda: self._traced_stats(k, window_nmm, over_nmm)
+        )
+
+    def _traced_stats(self, k: int, window_nmm: float, over_nmm: float | None) -> tuple:
+        tc = k * GRID_NMM
+        paths = _short_paths_at(self.model, tc, self.full_nmm + 0.1)
+        stats = []
+        for mode in _MODES:
+            fr, mean, sd = [], [], []
+            for fraction, by_mode in paths.items():
+                ratios = [
+                    _secant(p, tc, window_nmm)
+                    / (kc0 if over_nmm is None else _secant(p, tc, over_nmm))
+                    for p, kc0 in by_mode[mode]
+                    if p.ta_nmm[-1] >= tc + window_nmm - 1e-6
+                ]
+                if ratios:
+                    fr.append(fraction)
+                    mean.append(float(np.mean(ratios)))
+                    sd.append((max(ratios) - min(ratios)) / math.sqrt(12.0))
+            stats.append((np.array(fr), np.array(mean), np.array(sd)) if fr else None)
+        return tuple(stats)
 
     def at(self, tc_nmm: float, window_nmm: float) -> tuple[float, float]:
         """(excess, SD) of a window of ``window_nmm`` for a contact at ``tc_nmm``; (nan, nan)
@@ -194,17 +199,15 @@ class DipExcess:
     def _stats(self, k: int, window_nmm: float) -> tuple[float, float]:
         """(mean, SD) over the paths at grid torque ``k`` of the secant over ``window_nmm``
         to the ``base_nmm`` one; kept, as the paths are (most contacts take the full
-        window, so a run meets a few dozen keys; at most ``_LONG_KEPT`` are kept)."""
-        key = (k, round(window_nmm, 9))
-        if key not in self._long:
-            if len(self._long) >= _LONG_KEPT:
-                self._long.pop(next(iter(self._long)))
+        window, so a run meets a few dozen keys)."""
+
+        def traced() -> tuple[float, float]:
             tc = k * GRID_NMM
             paths = self._traced(k)
             ratios = [_secant(p, tc, window_nmm) / _secant(p, tc, self.base_nmm) for p in paths]
-            stats = (float(np.mean(ratios)), float(np.std(ratios))) if ratios else (math.nan,) * 2
-            self._long[key] = stats
-        return self._long[key]
+            return (float(np.mean(ratios)), float(np.std(ratios))) if ratios else (math.nan,) * 2
+
+        return _kept(self._long, (k, round(window_nmm, 9)), _STATS_KEPT, traced)
 
     def _traced(self, k: int) -> list:
         if k not in self._paths:
@@ -248,11 +251,17 @@ def _short_paths_at(model: FingerModel, tc: float, rise_nmm: float) -> dict:
     key = (tc, rise_nmm, *(np.asarray(getattr(model, f), dtype=float).tobytes() for f in (
         "moment_arm_mm", "stiffness_nmm_per_rad", "preload_rad", "link_length_mm", "elastic"
     )), model.half_thickness_mm)  # fmt: skip
-    if key not in _SHORT_PATHS:
-        if len(_SHORT_PATHS) >= 64:
-            _SHORT_PATHS.pop(next(iter(_SHORT_PATHS)))
-        _SHORT_PATHS[key] = _trace_short_paths(model, tc, rise_nmm)
-    return _SHORT_PATHS[key]
+    return _kept(_SHORT_PATHS, key, 64, lambda: _trace_short_paths(model, tc, rise_nmm))
+
+
+def _kept(store: dict, key: Any, limit: int, make: Callable[[], Any]) -> Any:
+    """``store[key]``, made by ``make()`` the first time; the oldest entry is dropped first
+    when ``store`` holds ``limit`` of them."""
+    if key not in store:
+        if len(store) >= limit:
+            store.pop(next(iter(store)))
+        store[key] = make()
+    return store[key]
 
 
 #: The short paths per finger and grid torque, oldest first (at most 64 kept).
