@@ -75,11 +75,17 @@ def estimate_logs(
 ) -> pd.DataFrame:
     """Estimate every finger of every log in ``paths`` (files, or folders searched
     recursively as ``ingest`` does) into a DataFrame with the columns of
-    ``contacts.parquet``, one row per closing; a log that cannot be read gets status
-    ``bad_input``."""
+    ``contacts.parquet``, one row per closing, classified under the friction prior learned
+    from all of them as ``estimate`` does (docs/model.md §9.3); a log that cannot be read
+    gets status ``bad_input``."""
     import pyarrow as pa
 
-    from softcontact.estimate.commands import bad_input_row, estimate_closings, typed_row
+    from softcontact.estimate.commands import (
+        bad_input_row,
+        estimate_closings,
+        pool_friction,
+        typed_row,
+    )
     from softcontact.ingest import read_log as read_one
     from softcontact.ingest.commands import discover_logs
     from softcontact.schema import CONTACTS
@@ -87,15 +93,18 @@ def estimate_logs(
     cfg = _pipeline(pipeline)
     ctx = _context(cfg)
     items = [paths] if isinstance(paths, str | Path) else list(paths)
-    rows = []
+    rows, bases = [], []
     for path in discover_logs([Path(p) for p in items]):
         lr = read_one(path, cfg)
         for f in lr.fingers:
             rec = {"log_id": lr.log_id, "finger": f.finger, "message": f.message}
             if f.samples is None:
                 rows.append(bad_input_row(rec, cfg.finger.name))
+                bases.append(None)
                 continue
             for c in estimate_closings(f.samples, ctx):
                 rows.append({"log_id": lr.log_id, "finger": f.finger, **c.row()})
+                bases.append(c.estimate.basis)
+    pool_friction(rows, bases, cfg, context=lambda _finger: ctx)
     table = pa.Table.from_pylist([typed_row(r) for r in rows], schema=CONTACTS)
     return table.to_pandas()

@@ -290,6 +290,15 @@ class EstimateConfig:
     #: The default gives the paper's frictionless contact a third and spreads the rest over
     #: μ 0.15–0.6 (the README's benchmark compares the choices).
     friction_prior: tuple[float, ...] = (2.0, 1.0, 1.0, 1.0, 1.0)
+    #: Learn the friction prior from the run's contacts (docs/model.md §9.3): ``estimate``
+    #: weighs every contact of the run under each μ, fits the weights of the μ those
+    #: contacts share (empirical Bayes, ``friction_prior`` as the Dirichlet prior) and
+    #: classifies every contact again under them. False: each closing under
+    #: ``friction_prior`` alone, as the online estimator does.
+    friction_prior_from_run: bool = True
+    #: How many contacts' worth ``friction_prior`` counts for when it is learned from the
+    #: run (the Dirichlet prior's total pseudo-count).
+    friction_prior_pseudocount: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -487,6 +496,7 @@ RANGES: dict[str, Range] = {
     "estimate.min_dip_confidence": Range(0.0, 1.0),
     "estimate.friction_coefficients": Range(0.0, 10.0),
     "estimate.friction_prior": Range(0.0, 1e6),
+    "estimate.friction_prior_pseudocount": Range(1e-3, 1e6, "contacts"),
     **{"models[]." + key.removeprefix("finger."): rng for key, rng in _FINGER_RANGES.items()},
     "tables.ta_min_nmm": Range(1e-3, 1000.0, "N·mm"),
     "tables.ta_max_nmm": Range(1e-3, 1000.0, "N·mm"),

@@ -101,6 +101,11 @@ class Classification:
     contact_mode: str = "sliding"
     #: Posterior probability of the sticking hypothesis (0 when it was not considered).
     p_sticking: float = 0.0
+    #: Per friction hypothesis, the log of the likelihood of the data summed over the
+    #: positions under the position prior (up to one constant), for learning the friction
+    #: prior from many contacts (:mod:`softcontact.estimate.pooling`); None without
+    #: friction hypotheses.
+    friction_log_evidence: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -782,9 +787,10 @@ def classify_kc(
             log_mu = np.log(w / w.sum())[:, None, None]
         # _log_prior of the frictionless mode alone: every point possible, mode weight 1.
         lengths = np.asarray(model.link_length_mm, float).tobytes()
-        logw = _position_log_prior(tuple(model.phalanx), lengths, fr.size)[None]
-        logw = np.where(np.isfinite(kc_grid), logw + log_mu, -np.inf)
+        log_position = _position_log_prior(tuple(model.phalanx), lengths, fr.size)[None]
+        logw = np.where(np.isfinite(kc_grid), log_position + log_mu, -np.inf)
     else:
+        log_position = None
         modes = tuple(modes)
         kc_grid, ratio = _mode_grids(
             model, ta_lookup_nmm, fr, modes, grid, grid_sticking, friction_ratio
@@ -847,4 +853,18 @@ def classify_kc(
         overlap=overlap,
         contact_mode=contact_mode,
         p_sticking=p_stick,
+        friction_log_evidence=(
+            None if log_position is None else _evidence(loglik + log_position, possible)
+        ),
     )
+
+
+def _evidence(log_joint: FloatArray, possible: NDArray[np.bool_]) -> tuple[float, ...]:
+    """log Σ over links and positions of exp(``log_joint``), per hypothesis (first axis),
+    over the ``possible`` points (−inf where a hypothesis has none)."""
+    x = np.where(possible & np.isfinite(log_joint), log_joint, -np.inf)
+    top = x.max(axis=(1, 2))
+    safe = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        total = np.log(np.exp(x - safe[:, None, None]).sum(axis=(1, 2))) + safe
+    return tuple(float(v) for v in total)

@@ -23,7 +23,7 @@ import shutil
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,14 @@ import pyarrow.parquet as pq
 from softcontact import __version__
 from softcontact.config import PipelineConfig
 from softcontact.errors import ConfigError, InputError
-from softcontact.estimate.detect import EstimatorContext, FingerEstimate, estimate_finger
+from softcontact.estimate.detect import (
+    ClassifyBasis,
+    EstimatorContext,
+    FingerEstimate,
+    estimate_finger,
+    reclassify,
+)
+from softcontact.estimate.pooling import FrictionPriorFit, fit_friction_prior
 from softcontact.estimate.segment import closing_bounds
 from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
 from softcontact.io.partitions import partition_dir, read_partition, write_partition
@@ -62,6 +69,7 @@ __all__ = [
     "estimate_log",
     "estimate_table",
     "ingest_manifest",
+    "pool_friction",
     "run_estimate",
     "typed_row",
 ]
@@ -198,6 +206,16 @@ def _rederivation(
     return {"from_pipeline": theirs, "keys": list(diff.differing)}
 
 
+def _recorded_fit(out: Path) -> FrictionPriorFit | None:
+    """The friction prior an earlier run of ``out`` learned (its manifest's record)."""
+    d = (read_manifest(out) or {}).get("friction_prior")
+    if not isinstance(d, dict):
+        return None
+    return FrictionPriorFit(
+        tuple(d["coefficients"]), tuple(d["weights"]), tuple(d["prior"]), d["contacts"], d["steps"]
+    )
+
+
 def _up_to_date(out: Path, digest: str) -> bool:
     m = read_manifest(out)
     return (
@@ -239,10 +257,10 @@ def run_estimate(
         clean_stale(out.parent)
         if not force and _up_to_date(out, digest):
             rows = pq.read_table(out / "contacts.parquet").to_pylist()
-            return _result(rows, out, skipped=True, elapsed=0.0)
+            return _result(rows, out, skipped=True, elapsed=0.0, fit=_recorded_fit(out))
         t0 = time.perf_counter()
         with staged(out) as stage:
-            rows, compute = _estimate_all(
+            rows, compute, fit = _estimate_all(
                 ingested,
                 logs,
                 cfg,
@@ -263,9 +281,10 @@ def run_estimate(
                 ingest_settings=own,
                 ingest_settings_digest=settings_digest(own),
                 rederived=rederived,
+                friction_prior=None if fit is None else asdict(fit),
             )
     elapsed = time.perf_counter() - t0
-    return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute)
+    return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute, fit=fit)
 
 
 @dataclass(frozen=True)
@@ -283,10 +302,13 @@ class EstimateTask:
 
 @dataclass(frozen=True)
 class EstimateDone:
-    """What estimating one log gave: its contacts rows and the seconds in the estimator."""
+    """What estimating one log gave: its contacts rows, the seconds in the estimator, and
+    what each row's classification rests on (None for a row without one), for
+    :func:`pool_friction`."""
 
     rows: list[dict[str, Any]]
     compute_s: float
+    bases: list[ClassifyBasis | None]
 
 
 _CONTEXTS: list[tuple[PipelineConfig, EstimatorContext]] = []
@@ -312,6 +334,7 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
     readable = [r for r in recs if r["status"] in ("ok", "partial")]
     traces: list[pa.Table] = []
     rows: list[dict[str, Any]] = []
+    bases: list[ClassifyBasis | None] = []
     compute = 0.0
     table = None
     if readable:
@@ -324,10 +347,10 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
     for rec in recs:
         if rec not in readable or table is None:
             rows.append(bad_input_row(rec, cfg.finger.name))
+            bases.append(None)
             continue
         finger = rec["finger"]
-        model = cfg.model_for(finger)
-        fcfg = cfg if model is cfg.finger else cfg.replace(finger=model)
+        fcfg = _finger_config(cfg, finger)
         sub = _finger_samples(table, finger)
         if task.rederive:
             sub = _rederived(sub, fcfg)
@@ -336,10 +359,11 @@ def estimate_log(task: EstimateTask) -> EstimateDone:
         compute += time.perf_counter() - c0
         for c in closings:
             rows.append(_contacts_row(log_id, finger, rec, c))
+            bases.append(c.estimate.basis)
             traces.append(_trace_table(c.samples, log_id, finger, c))
     if traces:
         write_partition(task.traces_dir, log_id, pa.concat_tables(traces))
-    return EstimateDone(rows, compute)
+    return EstimateDone(rows, compute, bases)
 
 
 def _finger_samples(table: pa.Table, finger: str) -> pa.Table:
@@ -360,7 +384,7 @@ def _estimate_crashed(task: EstimateTask, reason: str) -> EstimateDone:
     shutil.rmtree(partition_dir(task.traces_dir, task.log_id), ignore_errors=True)
     msg = f"{task.log_id}: estimate {reason}"
     rows = [bad_input_row({**r, "message": msg}, task.cfg.finger.name) for r in task.recs]
-    return EstimateDone(rows, 0.0)
+    return EstimateDone(rows, 0.0, [None] * len(rows))
 
 
 def _estimate_all(
@@ -372,10 +396,11 @@ def _estimate_all(
     *,
     rederive: bool,
     workers: Workers,
-) -> tuple[list[dict[str, Any]], float]:
+) -> tuple[list[dict[str, Any]], float, FrictionPriorFit | None]:
     """Every (log, finger) of LOGS rows ``logs`` that has a finger model: contacts rows
-    (traces written into ``stage/traces``), each estimated under its finger's own model, and
-    the seconds spent in the estimator."""
+    (traces written into ``stage/traces``), each estimated under its finger's own model and
+    classified under the friction prior learned from them all (:func:`pool_friction`), the
+    seconds spent in the estimator, and that prior."""
     by_log: dict[str, list[dict[str, Any]]] = {}
     for rec in logs:
         if rec["status"] != "unmapped" and (rec["finger"] is None or cfg.model_for(rec["finger"])):
@@ -385,12 +410,17 @@ def _estimate_all(
         for log_id in sorted(by_log)
     ]
     rows: list[dict[str, Any]] = []
+    bases: list[ClassifyBasis | None] = []
     compute = 0.0
     with contextlib.closing(run_each(estimate_log, tasks, workers, _estimate_crashed)) as done:
         for res in progress.track(done, total=len(tasks), description="estimate"):
             rows.extend(res.rows)
+            bases.extend(res.bases)
             compute += res.compute_s
-    return rows, compute
+    c0 = time.perf_counter()
+    recs = {(r["log_id"], r["finger"]): r for r in logs}
+    fit = pool_friction(rows, bases, cfg, recs)
+    return rows, compute + time.perf_counter() - c0, fit
 
 
 def _contacts_row(
@@ -398,10 +428,65 @@ def _contacts_row(
 ) -> dict[str, Any]:
     """The contacts row of one closing; a partly readable log says so in its message."""
     row = {"log_id": log_id, "finger": finger, **c.row()}
-    if rec["status"] == "partial":
-        note = f"log was partly readable: {rec.get('message') or ''}".strip()
-        row["message"] = "; ".join(m for m in (row["message"], note) if m)
+    row["message"] = _with_partial_note(row["message"], rec)
     return row
+
+
+def _with_partial_note(message: str, rec: dict[str, Any]) -> str:
+    """A contacts row's message, with a note when its log was only partly readable."""
+    if rec["status"] != "partial":
+        return message
+    note = f"log was partly readable: {rec.get('message') or ''}".strip()
+    return "; ".join(m for m in (message, note) if m)
+
+
+#: The contacts columns that the estimator itself fills (:class:`FingerEstimate`).
+_ESTIMATE_COLUMNS = tuple(f.name for f in fields(FingerEstimate) if f.name in CONTACTS.names)
+
+
+def pool_friction(
+    rows: list[dict[str, Any]],
+    bases: list[ClassifyBasis | None],
+    cfg: PipelineConfig,
+    recs: dict[tuple[str, str], dict[str, Any]] | None = None,
+    context: Callable[[str], EstimatorContext] | None = None,
+) -> FrictionPriorFit | None:
+    """Learn the friction prior from the classified contacts among ``rows`` (``bases``,
+    aligned with them: each row's :class:`ClassifyBasis`, or None) and classify each of
+    them again under it, updating the rows in place (docs/model.md §9.3). ``recs``: the
+    LOGS records by (log_id, finger), for the note of a partly readable log; ``context``:
+    the estimator context a finger's rows were estimated with (default: its own model's).
+    None, and the
+    rows as they are, when the pipeline weighs no friction hypotheses, does not learn the
+    prior (``friction_prior_from_run``), or the rows hold no classified contact."""
+    e = cfg.estimate
+    pooled = [
+        (row, b) for row, b in zip(rows, bases, strict=True)
+        if b is not None and b.friction_log_evidence is not None
+    ]  # fmt: skip
+    if not (e.friction_prior_from_run and pooled):
+        return None
+    fit = fit_friction_prior(
+        [b.friction_log_evidence for _, b in pooled],
+        e.friction_coefficients,
+        e.friction_prior,
+        e.friction_prior_pseudocount,
+    )
+    for row, basis in pooled:
+        est = FingerEstimate(**{k: row[k] for k in _ESTIMATE_COLUMNS}, basis=basis)
+        ctx = context(row["finger"]) if context else _context(_finger_config(cfg, row["finger"]))
+        reclassify(est, ctx, fit.weights)
+        row.update(est.row())
+        rec = (recs or {}).get((row["log_id"], row["finger"]))
+        if rec is not None:
+            row["message"] = _with_partial_note(row["message"], rec)
+    return fit
+
+
+def _finger_config(cfg: PipelineConfig, finger: str) -> PipelineConfig:
+    """The run's pipeline with ``finger``'s own model."""
+    model = cfg.model_for(finger)
+    return cfg if model is cfg.finger else cfg.replace(finger=model)
 
 
 def bad_input_row(rec: dict[str, Any], default_finger: str) -> dict[str, Any]:
@@ -459,6 +544,7 @@ def _result(
     skipped: bool,
     elapsed: float,
     compute: float = 0.0,
+    fit: FrictionPriorFit | None = None,
 ) -> CommandResult:
     status = Counter(r["status"] for r in rows)
     detected = sum(bool(r["contact_detected"]) for r in rows)
@@ -473,6 +559,7 @@ def _result(
         f"  contact detected: {detected}/{len(rows)}",
         "  phalanx: " + (", ".join(f"{k} {v}" for k, v in sorted(phal.items())) or "-"),
         "  status: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())),
+        *([f"  {fit.describe()}"] if fit is not None else []),
         f"  wrote {out / 'contacts.parquet'}",
     ]
     for r in rows:
@@ -487,6 +574,7 @@ def _result(
         "phalanx": dict(phal),
         "elapsed_s": elapsed,
         "compute_s": compute,
+        "friction_prior": None if fit is None else asdict(fit),
         "contacts": [typed_row(r) for r in rows],
     }
     return CommandResult(code, summary, "\n".join(lines))

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -85,7 +85,7 @@ from softcontact.signal.actuation import torque_gain_nmm_per_a
 from softcontact.signal.dynamics import first_order_lag
 from softcontact.signal.noise import median
 
-__all__ = ["EstimatorContext", "FingerEstimate", "estimate_finger"]
+__all__ = ["ClassifyBasis", "EstimatorContext", "FingerEstimate", "estimate_finger", "reclassify"]
 
 FloatArray = NDArray[np.float64]
 
@@ -227,10 +227,16 @@ class FingerEstimate:
     gain_correction: float | None = None
     #: Per-sample traces: ka_nmm_per_rad, residual_rad, segment.
     traces: dict[str, Any] = field(default_factory=dict)
+    #: What the classification rests on, to classify the contact again under another
+    #: friction prior (:func:`reclassify`); None without a classified contact.
+    basis: ClassifyBasis | None = None
 
     def row(self) -> dict[str, Any]:
-        d = {k: v for k, v in self.__dict__.items() if k != "traces"}
-        return d
+        return {k: v for k, v in self.__dict__.items() if k not in _NOT_COLUMNS}
+
+
+#: FingerEstimate attributes that are not contacts.parquet columns.
+_NOT_COLUMNS = frozenset({"traces", "basis"})
 
 
 def _weighed_mus(settings: EstimateConfig) -> tuple[float, ...]:
@@ -1093,9 +1099,7 @@ def _fill_contact(
     est.message = meas.note
     opening = _opening_ratio(ctx, fm, meas)
     est.opening_ratio = None if opening is None else opening.ratio
-    _classify_into(
-        est,
-        ctx,
+    basis = ClassifyBasis(
         meas.theta_c_rad,
         meas.kc_nmm_per_rad,
         meas.kc_sd_nmm_per_rad,
@@ -1103,7 +1107,10 @@ def _fill_contact(
         meas.window_nmm,
         meas.shape,
         opening,
+        est.status,
+        est.message,
     )
+    _classify_into(est, ctx, basis)
 
 
 def _no_contact(
@@ -1248,22 +1255,49 @@ def _effective_n(th: FloatArray, ta: FloatArray, plane: HingeFit, best: int, k: 
     return th.size / autocorrelation_inflation(ta - fit) ** 2
 
 
+@dataclass(frozen=True)
+class ClassifyBasis:
+    """What a contact's classification rests on: the K_c measured as the secant over
+    ``window_nmm`` after contact at ``theta_c_rad``, the torque rise ``d_ta_nmm`` over that
+    window, the path shape and the opening where they were measured, the status and
+    message the classification starts from, and the friction evidence it gave
+    (``Classification.friction_log_evidence``)."""
+
+    theta_c_rad: float
+    kc_nmm_per_rad: float
+    kc_sd_nmm_per_rad: float
+    d_ta_nmm: float
+    window_nmm: float
+    shape: PathShape | None
+    opening: OpeningMeasure | None
+    status: str
+    message: str
+    friction_log_evidence: tuple[float, ...] | None = None
+
+
+def reclassify(est: FingerEstimate, ctx: EstimatorContext, friction_prior: Sequence[float]) -> None:
+    """Classify ``est``'s contact again from its ``basis`` under ``friction_prior`` (one
+    weight per ``friction_coefficients``), as if the closing had been estimated with it;
+    nothing for an estimate without a classified contact."""
+    if est.basis is None:
+        return
+    est.status, est.message = est.basis.status, est.basis.message
+    _classify_into(est, ctx, est.basis, tuple(friction_prior))
+
+
 def _classify_into(
     est: FingerEstimate,
     ctx: EstimatorContext,
-    theta_c: float,
-    kc: float,
-    kc_sd: float,
-    d_ta_nmm: float,
-    window_nmm: float,
-    shape: PathShape | None = None,
-    opening: OpeningMeasure | None = None,
+    basis: ClassifyBasis,
+    friction_prior: tuple[float, ...] | None = None,
 ) -> None:
-    """Phalanx, link, position and contact force of a K_c measured as the secant over
-    ``window_nmm`` after contact, with the contact's path shape and its opening where they
-    were measured (fills ``est``)."""
+    """Phalanx, link, position and contact force of the K_c of ``basis`` under
+    ``friction_prior`` (default the pipeline's), filling ``est`` and its ``basis`` (with
+    the friction evidence)."""
     cfg = ctx.settings
     model = ctx.model
+    theta_c, kc, kc_sd = basis.theta_c_rad, basis.kc_nmm_per_rad, basis.kc_sd_nmm_per_rad
+    window_nmm = basis.window_nmm
     # The contact configuration is the preshaping one at the measured θ_a, with every joint
     # turning (from where the scan starts): a contact found at the last breakaway
     # (:func:`_early_contact`) may sit a little before it, where the model would hold a
@@ -1280,10 +1314,11 @@ def _classify_into(
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
         **window_excess(ctx, ta_lookup, window_nmm),
-        path_ratio=_path_ratio(ctx, ta_lookup, window_nmm, shape),
-        opening=_opening_hypotheses(ctx, ta_lookup, opening),
-        **_hypotheses(ctx, ta_lookup),
+        path_ratio=_path_ratio(ctx, ta_lookup, window_nmm, basis.shape),
+        opening=_opening_hypotheses(ctx, ta_lookup, basis.opening),
+        **_hypotheses(ctx, ta_lookup, friction_prior),
     )
+    est.basis = replace(basis, friction_log_evidence=cls.friction_log_evidence)
     est.phalanx = cls.phalanx
     est.link = cls.link
     est.position_fraction = cls.fraction
@@ -1318,7 +1353,7 @@ def _classify_into(
     _, df_dta, _ = contact_rates(
         model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
     )
-    est.contact_force_n = float(df_dta * d_ta_nmm)
+    est.contact_force_n = float(df_dta * basis.d_ta_nmm)
 
 
 def window_excess(ctx: EstimatorContext, ta_nmm: float, window_nmm: float) -> dict[str, Any]:
@@ -1397,13 +1432,17 @@ def _opening_hypotheses(
     return OpeningRatio(op.ratio, op.ratio_sd, ctx.kc_table.at_opening(ta_nmm), OPENING_MODEL_SD)
 
 
-def _hypotheses(ctx: EstimatorContext, ta_nmm: float) -> dict[str, Any]:
-    """The contact hypotheses K_c is weighed under: the tabulated friction coefficients, or
-    the frictionless contact alone."""
+def _hypotheses(
+    ctx: EstimatorContext, ta_nmm: float, friction_prior: tuple[float, ...] | None
+) -> dict[str, Any]:
+    """The contact hypotheses K_c is weighed under: the tabulated friction coefficients
+    with ``friction_prior`` (None: the pipeline's), or the frictionless contact alone."""
     if ctx.kc_table.friction_coefficients:
         return {
             "friction_hypotheses": ctx.kc_table.at_friction(ta_nmm),
-            "friction_prior": ctx.settings.friction_prior,
+            "friction_prior": (
+                ctx.settings.friction_prior if friction_prior is None else friction_prior
+            ),
         }
     return {"modes": ("sliding",), "grid": ctx.kc_table.at(ta_nmm)}
 

@@ -191,3 +191,46 @@ def test_a_fingers_samples_are_pyarrows_filter_and_stable_sort(seed):
         )
         want = tbl.filter(pa.compute.equal(tbl.column("finger"), "index")).sort_by("t_s")
         assert _finger_samples(tbl, "index").equals(want)
+
+
+POOLED = {
+    "dip_a": dict(link=7, frac=0.45, tc=17.0, seed=11),
+    "dip_edge": dict(link=7, frac=0.63, tc=18.0, seed=12),
+    "dip_b": dict(link=7, frac=0.8, tc=18.0, seed=13),
+    "pip": dict(link=6, frac=0.5, tc=17.0, seed=14),
+    "free": dict(link=None, seed=15),
+}
+
+
+def _partly_readable(ing, log_id):
+    logs = pq.read_table(ing / "logs.parquet").to_pylist()
+    for r in logs:
+        if r["log_id"] == log_id:
+            r["status"], r["message"] = "partial", "/x/dip_a.csv: row 9: not a number"
+    pq.write_table(pa.Table.from_pylist(logs, schema=LOGS), ing / "logs.parquet")
+
+
+def test_the_learned_friction_prior_is_what_each_closing_is_classified_under(tmp_path):
+    """The run learns the friction prior from its contacts, records it in the manifest and
+    prints it; every row is then the one a run with that prior as the pipeline's, and no
+    learning, gives (the same classification, status and message, the partly readable
+    log's note kept)."""
+    import dataclasses
+
+    ing = _ingested(tmp_path / "ing", cases=POOLED, bad=())
+    _partly_readable(ing, "dip_a")
+    res = run_estimate(ing, CFG, tmp_path / "pooled")
+    fit = json.loads((tmp_path / "pooled" / "manifest.json").read_text())["friction_prior"]
+    assert fit["contacts"] == 4 and fit["coefficients"] == list(CFG.estimate.friction_coefficients)
+    assert "friction prior from 4 contacts" in res.text
+    assert fit["weights"] != pytest.approx(fit["prior"], abs=1e-6)
+    fixed = dataclasses.replace(
+        CFG.estimate, friction_prior=tuple(fit["weights"]), friction_prior_from_run=False
+    )
+    alone = run_estimate(ing, dataclasses.replace(CFG, estimate=fixed), tmp_path / "alone")
+    assert json.loads((tmp_path / "alone" / "manifest.json").read_text())["friction_prior"] is None
+    assert "friction prior from" not in alone.text
+    a = pd.read_parquet(tmp_path / "pooled" / "contacts.parquet")
+    b = pd.read_parquet(tmp_path / "alone" / "contacts.parquet")
+    pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-9, atol=1e-12)
+    assert "partly readable" in a.set_index("log_id").loc["dip_a", "message"]
