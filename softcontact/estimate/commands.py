@@ -206,16 +206,6 @@ def _rederivation(
     return {"from_pipeline": theirs, "keys": list(diff.differing)}
 
 
-def _recorded_fit(out: Path) -> FrictionPriorFit | None:
-    """The friction prior an earlier run of ``out`` learned (its manifest's record)."""
-    d = (read_manifest(out) or {}).get("friction_prior")
-    if not isinstance(d, dict):
-        return None
-    return FrictionPriorFit(
-        tuple(d["coefficients"]), tuple(d["weights"]), tuple(d["prior"]), d["contacts"], d["steps"]
-    )
-
-
 def _up_to_date(out: Path, digest: str) -> bool:
     m = read_manifest(out)
     return (
@@ -257,7 +247,8 @@ def run_estimate(
         clean_stale(out.parent)
         if not force and _up_to_date(out, digest):
             rows = pq.read_table(out / "contacts.parquet").to_pylist()
-            return _result(rows, out, skipped=True, elapsed=0.0, fit=_recorded_fit(out))
+            learned = FrictionPriorFit.from_record(read_manifest(out).get("friction_prior"))
+            return _result(rows, out, skipped=True, elapsed=0.0, fit=learned)
         t0 = time.perf_counter()
         with staged(out) as stage:
             rows, compute, fit = _estimate_all(

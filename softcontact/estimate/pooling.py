@@ -47,6 +47,21 @@ class FrictionPriorFit:
     contacts: int
     steps: int
 
+    @classmethod
+    def from_record(cls, record: object) -> FrictionPriorFit | None:
+        """The fit from its record in a manifest (``dataclasses.asdict`` of one, read back
+        from JSON); None for no record or one that is not a fit's."""
+        try:
+            return cls(
+                tuple(float(m) for m in record["coefficients"]),  # type: ignore[index]
+                tuple(float(w) for w in record["weights"]),  # type: ignore[index]
+                tuple(float(w) for w in record["prior"]),  # type: ignore[index]
+                int(record["contacts"]),  # type: ignore[index]
+                int(record["steps"]),  # type: ignore[index]
+            )
+        except (TypeError, KeyError, ValueError):
+            return None
+
     def describe(self) -> str:
         """``friction prior from 32 contacts: μ 0 0.83, 0.15 0.09, ...``."""
         pairs = zip(self.coefficients, self.weights, strict=True)

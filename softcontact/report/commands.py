@@ -42,6 +42,7 @@ import pyarrow.parquet as pq
 import softcontact
 from softcontact.config import PipelineConfig
 from softcontact.errors import EXIT_OK, InputError, UsageError
+from softcontact.estimate.pooling import FrictionPriorFit
 from softcontact.ingest.settings import compare_settings, ingest_settings
 from softcontact.io.stagefolder import (
     MANIFEST,
@@ -211,6 +212,9 @@ def _report(
             "The estimates were made with other ingest settings than this report's pipeline "
             f"({', '.join(differ)})."
         )
+    learned = FrictionPriorFit.from_record((read_manifest(estimates) or {}).get("friction_prior"))
+    if learned is not None:
+        notes.append(f"Contacts classified under the {learned.describe()} (docs/model.md §9.3).")
     generated = datetime.now(UTC).replace(microsecond=0).isoformat()
     provenance = [
         ("pipeline", cfg.name),

@@ -223,6 +223,7 @@ def test_the_learned_friction_prior_is_what_each_closing_is_classified_under(tmp
     fit = json.loads((tmp_path / "pooled" / "manifest.json").read_text())["friction_prior"]
     assert fit["contacts"] == 4 and fit["coefficients"] == list(CFG.estimate.friction_coefficients)
     assert "friction prior from 4 contacts" in res.text
+    assert "friction prior from 4 contacts" in run_estimate(ing, CFG, tmp_path / "pooled").text
     assert fit["weights"] != pytest.approx(fit["prior"], abs=1e-6)
     fixed = dataclasses.replace(
         CFG.estimate, friction_prior=tuple(fit["weights"]), friction_prior_from_run=False

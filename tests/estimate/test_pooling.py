@@ -138,3 +138,14 @@ def test_evidence_decomposes_the_posterior_into_its_friction_hypotheses(fraction
     for p in ("MCP", "PIP", "DIP"):
         want = sum(m * c.probabilities[p] for m, c in zip(mass, single, strict=True))
         assert mixed.probabilities[p] == pytest.approx(want, abs=1e-9)
+
+
+def test_a_fit_reads_back_from_its_manifest_record():
+    import dataclasses
+    import json
+
+    fit = fit_friction_prior(RNG.normal(0.0, 1.0, (6, 5)), MUS, W0, 3.0)
+    record = json.loads(json.dumps(dataclasses.asdict(fit)))
+    assert type(fit).from_record(record) == fit
+    assert type(fit).from_record(None) is None
+    assert type(fit).from_record({"weights": [1.0]}) is None

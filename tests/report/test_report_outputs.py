@@ -213,3 +213,22 @@ def test_empty_estimates(tmp_path):
     assert res.summary["coverage"]["estimates"] == 0
     assert "no estimates" in res.text
     _not_blank(tmp_path / "r" / "kc_distribution.png")
+
+
+def test_the_learned_friction_prior_is_a_note(tmp_path):
+    """An estimate that learned its friction prior says so on the page; one that did not
+    (the fakes' manifest) has no such note."""
+    import json
+
+    est, labels = build(tmp_path, CASES[:3])
+    res = run_report(est, CFG, tmp_path / "plain", labels=labels, max_traces=0)
+    assert not any("friction prior" in n for n in res.summary["notes"])
+    manifest = json.loads((est / "manifest.json").read_text())
+    manifest["friction_prior"] = {
+        "coefficients": [0.0, 0.6], "weights": [0.8, 0.2], "prior": [0.5, 0.5],
+        "contacts": 7, "steps": 40,
+    }  # fmt: skip
+    (est / "manifest.json").write_text(json.dumps(manifest))
+    res = run_report(est, CFG, tmp_path / "learned", labels=labels, max_traces=0)
+    page = (tmp_path / "learned" / "index.html").read_text(encoding="utf-8")
+    assert "friction prior from 7 contacts: μ 0 0.80, 0.6 0.20" in page
