@@ -50,6 +50,8 @@ CORPORA: list[tuple[str, Effects]] = [
         "all: lag 80, 5 mA, mu 0.3, +-50 %, +-10 %",
         Effects(lag_s=0.08, noise_a=0.005, mu=0.3, friction_spread=0.5, finger_spread=0.1),
     ),
+    # Last, so that the corpora above keep their seeds (the seed is 8800 or 4200 + index).
+    ("friction mu 0.3", Effects(mu=0.3)),
 ]
 
 
