@@ -1019,12 +1019,14 @@ OPENING_MODEL_SD = 0.06
 @dataclass(frozen=True)
 class OpeningMeasure:
     """Step 4b's result: the opening branch's stiffness over the closing's on one stretch
-    of θ_a above contact, with its SD and the samples on each branch."""
+    of θ_a above contact, with its SD, the samples on each branch, and how far T_a has
+    risen past contact at the middle of the stretch (N·mm, gain-corrected like K_c)."""
 
     ratio: float
     ratio_sd: float
     n_closing: int
     n_opening: int
+    rise_nmm: float = 0.0
 
 
 def _opening_ratio(
@@ -1058,9 +1060,9 @@ def _opening_ratio(
     sd_c = _branch_slope_sd(ctx, fm, fm.thraw[on], fm.idx[on], closing)
     sd_o = _branch_slope_sd(ctx, fm, fm.back_th[back], fm.back_idx[back], opening)
     ratio = k_o / k_c
-    return OpeningMeasure(
-        ratio, ratio * math.hypot(sd_c / k_c, sd_o / k_o), int(on.size), int(back.size)
-    )
+    rise = (float(np.median(fm.traw[on])) - meas.ta_c_nmm) / meas.gain
+    sd = ratio * math.hypot(sd_c / k_c, sd_o / k_o)
+    return OpeningMeasure(ratio, sd, int(on.size), int(back.size), rise)
 
 
 def _opening_speed(fm: ForwardMotion, th_c: float, span: float) -> float:
@@ -1426,10 +1428,18 @@ def _opening_hypotheses(
     ctx: EstimatorContext, ta_nmm: float, op: OpeningMeasure | None
 ) -> OpeningRatio | None:
     """The opening's ratio with what each friction hypothesis predicts for it; None without
-    one, or where only the frictionless contact is weighed (it predicts 1 everywhere)."""
+    one, or where only the frictionless contact is weighed (it predicts 1 everywhere).
+
+    The ratio is measured over a stretch past contact, while the model gives it at first
+    contact; with the load the ratio falls. The prediction is the lower of the first-contact
+    ratio at the contact's torque and at the stretch's (docs/model.md §9.2): the measured
+    one lies between the two, and the slipping hypothesis allows anything from it up to 1.
+    """
     if op is None or not ctx.kc_table.friction_coefficients:
         return None
-    return OpeningRatio(op.ratio, op.ratio_sd, ctx.kc_table.at_opening(ta_nmm), OPENING_MODEL_SD)
+    table = ctx.kc_table
+    pred = np.minimum(table.at_opening(ta_nmm), table.at_opening(ta_nmm + op.rise_nmm))
+    return OpeningRatio(op.ratio, op.ratio_sd, pred, OPENING_MODEL_SD)
 
 
 def _hypotheses(

@@ -37,6 +37,12 @@ FINGER = Finger.from_pipeline(CFG, tau=0.0)
 
 def _engine_ratio(fraction: float, radius: float, tc: float, mu: float) -> float:
     """The engine's quasi-static opening over closing slope on the estimator's stretch."""
+    return _engine_stretch(fraction, radius, tc, mu)[0]
+
+
+def _engine_stretch(fraction: float, radius: float, tc: float, mu: float) -> tuple[float, float]:
+    """The engine's quasi-static opening over closing slope on the estimator's stretch, and
+    the median T_a of the closing branch there."""
     eng = Engine(FINGER, place_object(FINGER, 7, fraction, tc, radius), radius, mu=mu)
     (t_up, th_up), (t_dn, th_dn) = engine_loop(eng, tc, 5.0)
     th_c = float(np.interp(tc, t_up, th_up))
@@ -45,7 +51,8 @@ def _engine_ratio(fraction: float, radius: float, tc: float, mu: float) -> float
     up = (th_up >= lo) & (th_up <= hi)
     dn = (th_dn >= lo) & (th_dn <= hi)
     assert up.sum() >= 10 and dn.sum() >= 10
-    return float(np.polyfit(th_dn[dn], t_dn[dn], 1)[0] / np.polyfit(th_up[up], t_up[up], 1)[0])
+    ratio = np.polyfit(th_dn[dn], t_dn[dn], 1)[0] / np.polyfit(th_up[up], t_up[up], 1)[0]
+    return float(ratio), float(np.median(t_up[up]))
 
 
 def _model_ratio(fraction: float, tc: float, mu: float) -> float:
@@ -64,6 +71,30 @@ def test_a_slipping_contact_opens_softer_as_the_model_says(fraction, radius, tc,
     engine, model = _engine_ratio(fraction, radius, tc, mu), _model_ratio(fraction, tc, mu)
     assert engine < 0.85
     assert engine == pytest.approx(model, abs=0.08)
+
+
+@pytest.mark.parametrize(
+    ("fraction", "radius", "tc", "mu"),
+    [
+        (0.4, 12.0, 15.0, 0.6),
+        (0.3, 15.0, 16.0, 0.3),
+        (0.7, 10.0, 16.0, 0.6),
+        (0.6, 9.0, 17.0, 0.3),
+        (0.5, 20.0, 16.5, 0.45),
+    ],
+)
+def test_the_ratio_on_the_stretch_lies_between_the_model_at_contact_and_at_the_stretch(
+    fraction, radius, tc, mu
+):
+    """The stretch lies past first contact, and with the load the model's first-contact
+    ratio falls: the engine's ratio there lies between the model's at the contact's torque
+    and at the stretch's, the range the estimator's prediction spans (the lower of the two,
+    docs/model.md §9.2), and nearer neither end than 0.015 beyond it."""
+    engine, t_stretch = _engine_stretch(fraction, radius, tc, mu)
+    at_contact, at_stretch = _model_ratio(fraction, tc, mu), _model_ratio(fraction, t_stretch, mu)
+    assert t_stretch > tc + 0.5
+    assert at_stretch < at_contact
+    assert at_stretch - 0.015 <= engine <= at_contact + 0.015
 
 
 @pytest.mark.parametrize(
