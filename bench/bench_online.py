@@ -2,9 +2,10 @@
 
 Every closing is simulated (``softcontact.sim.simulate_closing``: links 1-7 or no contact,
 positions, contact torques and objects drawn as the default mix draws them, current ramp or
-position servo), then estimated twice: offline by ``estimate`` on that closing alone (ingest's conversion,
-the segmentation and :func:`~softcontact.estimate.detect.estimate_finger`, under the
-pipeline's friction prior: one closing gives no run to learn it from) and online by
+position servo), then estimated twice: offline by ``estimate`` on that closing alone
+(ingest's conversion, the segmentation and
+:func:`~softcontact.estimate.detect.estimate_finger`, under the pipeline's friction prior:
+one closing gives no run to learn it from) and online by
 :class:`~softcontact.online.OnlineEstimator` fed one sample at a time. Variants: current
 noise 5 mA, a finger lag of 20 ms (the pipeline knows it, as after ``calibrate``), and a
 friction current ±30 % off the pipeline's.
