@@ -391,7 +391,7 @@ def _estimate_all(
     """Every (log, finger) of LOGS rows ``logs`` that has a finger model: contacts rows
     (traces written into ``stage/traces``), each estimated under its finger's own model and
     classified under the friction prior learned from them all (:func:`pool_friction`), the
-    seconds spent in the estimator, and that prior."""
+    seconds spent in the estimator (that second classification included), and that prior."""
     by_log: dict[str, list[dict[str, Any]]] = {}
     for rec in logs:
         if rec["status"] != "unmapped" and (rec["finger"] is None or cfg.model_for(rec["finger"])):
@@ -447,9 +447,9 @@ def pool_friction(
     them again under it, updating the rows in place (docs/model.md §9.3). ``recs``: the
     LOGS records by (log_id, finger), for the note of a partly readable log; ``context``:
     the estimator context a finger's rows were estimated with (default: its own model's).
-    None, and the
-    rows as they are, when the pipeline weighs no friction hypotheses, does not learn the
-    prior (``friction_prior_from_run``), or the rows hold no classified contact."""
+    Returns the learned prior; None, leaving the rows as they are, when the pipeline weighs
+    no friction hypotheses or does not learn the prior (``friction_prior_from_run``), or
+    the rows hold no classified contact."""
     e = cfg.estimate
     pooled = [
         (row, b) for row, b in zip(rows, bases, strict=True)

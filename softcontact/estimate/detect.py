@@ -426,9 +426,7 @@ def estimate_finger(
     if meas is None:
         _no_contact(est, ctx, fm, scan, rejected)
         return est
-    _fill_contact(est, ctx, fm, meas)
-    if early:
-        _flag_early(est, ctx)
+    _fill_contact(est, ctx, fm, meas, early=early)
     return est
 
 
@@ -1076,10 +1074,16 @@ def _opening_speed(fm: ForwardMotion, th_c: float, span: float) -> float:
 
 
 def _fill_contact(
-    est: FingerEstimate, ctx: EstimatorContext, fm: ForwardMotion, meas: ContactMeasurement
+    est: FingerEstimate,
+    ctx: EstimatorContext,
+    fm: ForwardMotion,
+    meas: ContactMeasurement,
+    *,
+    early: bool = False,
 ) -> None:
     """The estimate of a detected contact: instant, torque, K_c and (when measured) the
-    classification; ``too_short`` when the log ends inside the K_c window."""
+    classification; ``too_short`` when the log ends inside the K_c window. ``early``: the
+    contact was found only on the straightened θ_a (:func:`_early_contact`)."""
     est.contact_detected = True
     est.traces["segment"][fm.idx[meas.kc_idx] :] = _CONTACT
     est.t_contact_s = float(fm.tt[meas.kc_idx])
@@ -1091,6 +1095,8 @@ def _fill_contact(
             f"T_a rose only {meas.rise_nmm:.2f} N·mm after contact "
             f"(K_c window {ctx.settings.kc_window_nmm} N·mm)"
         )
+        if early:
+            _flag_early(est, ctx)
         return
     g = meas.gain
     # T_a at contact, corrected by the same gain as K_c (raw = ta_contact · g).
@@ -1111,6 +1117,7 @@ def _fill_contact(
         opening,
         est.status,
         est.message,
+        early,
     )
     _classify_into(est, ctx, basis)
 
@@ -1262,8 +1269,9 @@ class ClassifyBasis:
     """What a contact's classification rests on: the K_c measured as the secant over
     ``window_nmm`` after contact at ``theta_c_rad``, the torque rise ``d_ta_nmm`` over that
     window, the path shape and the opening where they were measured, the status and
-    message the classification starts from, and the friction evidence it gave
-    (``Classification.friction_log_evidence``)."""
+    message the classification starts from, whether the contact was found only on the
+    straightened θ_a (then flagged after the classification, :func:`_flag_early`), and the
+    friction evidence it gave (``Classification.friction_log_evidence``)."""
 
     theta_c_rad: float
     kc_nmm_per_rad: float
@@ -1274,6 +1282,7 @@ class ClassifyBasis:
     opening: OpeningMeasure | None
     status: str
     message: str
+    early: bool = False
     friction_log_evidence: tuple[float, ...] | None = None
 
 
@@ -1356,6 +1365,8 @@ def _classify_into(
         model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
     )
     est.contact_force_n = float(df_dta * basis.d_ta_nmm)
+    if basis.early:
+        _flag_early(est, ctx)
 
 
 def window_excess(ctx: EstimatorContext, ta_nmm: float, window_nmm: float) -> dict[str, Any]:
