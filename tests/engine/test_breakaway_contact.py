@@ -59,9 +59,7 @@ def test_a_contact_at_the_last_breakaway_is_found_at_its_instant(corpus, log_id)
 
 
 @pytest.mark.parametrize("log_id", [f"c{k}" for k in range(len(CASES))])
-def test_the_run_says_how_it_found_the_contact_after_learning_its_friction_prior(
-    corpus, log_id
-):
+def test_the_run_says_how_it_found_the_contact_after_learning_its_friction_prior(corpus, log_id):
     """The run classifies every contact again under the friction prior it learned from
     them (docs/model.md §9.3); the note that the contact was found on the straightened
     θ_a, which the first classification carried, is still there."""
