@@ -58,7 +58,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softcontact.config import PHALANGES, ActuatorConfig, EstimateConfig, PipelineConfig
-from softcontact.estimate.classify import KcTable, OpeningRatio, PathRatio, classify_kc
+from softcontact.estimate.classify import (
+    Classification,
+    KcTable,
+    OpeningRatio,
+    PathRatio,
+    classify_kc,
+)
 from softcontact.estimate.excess import MAX_EXCESS, DipExcess
 from softcontact.estimate.fitting import (
     HingeFit,
@@ -1344,6 +1350,23 @@ def _classify_into(
     est.contact_mode = cls.contact_mode
     est.p_sticking = cls.p_sticking
     est.p_dip_a = cls.p_dip_a
+    _call_status(est, cls, cfg, kc, ta_lookup)
+    # Contact force (Eq. 12) at the end of the K_c window: f = J⁻ᵀτ with the torque
+    # imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised equilibrium after first contact.
+    c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
+    _, df_dta, _ = contact_rates(
+        model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
+    )
+    est.contact_force_n = float(df_dta * basis.d_ta_nmm)
+    if basis.early:
+        _flag_early(est, ctx)
+
+
+def _call_status(
+    est: FingerEstimate, cls: Classification, cfg: EstimateConfig, kc: float, ta_lookup: float
+) -> None:
+    """``kc_out_of_range`` or ``ambiguous`` (with the reason) where the classification
+    ``cls`` of K_c ``kc`` at ``ta_lookup`` does not make a confident call."""
     if cls.out_of_range:
         est.status = "kc_out_of_range"
         est.message = (
@@ -1358,15 +1381,6 @@ def _classify_into(
     elif cls.p_dip_a is not None and max(cls.p_dip_a, 1.0 - cls.p_dip_a) < cfg.min_dip_confidence:
         est.status = "ambiguous"
         est.message = f"DIP position: p(A) = {cls.p_dip_a:.2f}, p(B) = {1.0 - cls.p_dip_a:.2f}"
-    # Contact force (Eq. 12) at the end of the K_c window: f = J⁻ᵀτ with the torque
-    # imbalance τ = Γ_i·(df/dT_a)·ΔT_a of the linearised equilibrium after first contact.
-    c_mm = cls.fraction * float(model.link_length_mm[cls.link - 1])
-    _, df_dta, _ = contact_rates(
-        model, joint_angles(model, ta_lookup), free_joints(model, ta_lookup), cls.link, c_mm
-    )
-    est.contact_force_n = float(df_dta * basis.d_ta_nmm)
-    if basis.early:
-        _flag_early(est, ctx)
 
 
 def window_excess(ctx: EstimatorContext, ta_nmm: float, window_nmm: float) -> dict[str, Any]:
