@@ -537,18 +537,31 @@ def watch(
     ] = False,
     jsonl: Annotated[bool, typer.Option("--jsonl", help="One JSON object per line.")] = False,
     pipeline: PipelineOpt = None,
+    prior_from: Annotated[
+        Path | None,
+        typer.Option(
+            "--prior-from",
+            help="An estimate output whose run's learned friction prior to classify under.",
+        ),
+    ] = None,
 ) -> None:
     """Estimate contact online: replay a log sample by sample (or follow one being
     written) and print one line per event: contact, classified, released."""
     from softcontact.errors import forget_interrupted
     from softcontact.online.watch import run_watch
 
+    cfg = _load(pipeline)
+    if prior_from is not None:
+        from softcontact.estimate.commands import with_learned_prior
+
+        cfg = with_learned_prior(cfg, prior_from)
+
     def write(ev: Any) -> None:
         sys.stdout.write((ev.json() if jsonl else _event_text(ev)) + "\n")
         sys.stdout.flush()
 
     try:
-        run_watch(log, _load(pipeline), follow=follow, write=write)
+        run_watch(log, cfg, follow=follow, write=write)
     except (Interrupted, KeyboardInterrupt):
         if not follow:
             raise

@@ -23,7 +23,7 @@ import shutil
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,7 @@ __all__ = [
     "pool_friction",
     "run_estimate",
     "typed_row",
+    "with_learned_prior",
 ]
 
 STAGE = "estimate"
@@ -472,6 +473,39 @@ def pool_friction(
         if rec is not None:
             row["message"] = _with_partial_note(row["message"], rec)
     return fit
+
+
+def with_learned_prior(cfg: PipelineConfig, estimates: Path) -> PipelineConfig:
+    """``cfg`` with the friction prior that the estimate in ``estimates`` learned from its
+    run as ``estimate.friction_prior`` (docs/model.md §9.3), so that one closing estimated
+    alone (online) is classified as that run classified it.
+
+    Raises
+    ------
+    InputError
+        ``estimates`` is not an estimate output of ours, or its run learned no prior.
+    ConfigError
+        It was learned over other friction coefficients than ``cfg`` weighs.
+    """
+    m = read_manifest(Path(estimates))
+    if m is None or m["stage"] != STAGE:
+        raise InputError(f"{estimates}: not a folder written by `softcontact estimate`")
+    fit = FrictionPriorFit.from_record(m.get("friction_prior"))
+    if fit is None:
+        raise InputError(
+            f"{estimates}: its run learned no friction prior (friction_prior_from_run off, "
+            "or no classified contact)"
+        )
+    mus = tuple(float(v) for v in cfg.estimate.friction_coefficients)
+    if fit.coefficients != mus:
+        raise ConfigError(
+            f"{estimates} learned its prior over μ {list(fit.coefficients)}, not this "
+            f"pipeline's {list(mus)}",
+            source=cfg.source,
+            key="estimate.friction_coefficients",
+        )
+    est = replace(cfg.estimate, friction_prior=fit.weights)
+    return replace(cfg, estimate=est)
 
 
 def _finger_config(cfg: PipelineConfig, finger: str) -> PipelineConfig:

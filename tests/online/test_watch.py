@@ -279,3 +279,85 @@ def test_a_wrapping_encoder_is_unwrapped_as_ingest_does(tmp_path):
     # without the setting the wrapped log is not read as one closing
     naive = _events_of(wrapped_log, _with_csv(position_unit="counts"))
     assert [e.to_dict() for e in naive] != [e.to_dict() for e in whole]
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    """The sample logs ingested and estimated (the run learns its friction prior); the
+    estimates folder and its contacts."""
+    import pandas as pd
+
+    root = tmp_path_factory.mktemp("learned")
+    assert _cli("ingest", str(SAMPLE_LOGS), "--out", str(root / "ing")).returncode == 0
+    r = _cli("estimate", str(root / "ing"), "--out", str(root / "est"))
+    assert r.returncode == 0, r.stderr
+    contacts = pd.read_parquet(root / "est" / "contacts.parquet").set_index("log_id")
+    return root / "est", contacts
+
+
+def _last_call(log: Path, finger: str, *args: str) -> dict:
+    r = _cli("watch", str(log), "--jsonl", *args)
+    assert r.returncode == 0, r.stderr
+    calls = [
+        e for e in map(json.loads, r.stdout.decode().splitlines())
+        if e["event"] in ("classified", "reclassified") and e["finger"] == finger
+    ]  # fmt: skip
+    return calls[-1]
+
+
+@pytest.mark.parametrize("log_id", ["closing_007", "closing_008", "closing_009"])
+def test_under_a_runs_learned_prior_the_stream_makes_the_runs_call(learned, log_id):
+    """`--prior-from` classifies under the prior the run learned from all its contacts, so
+    the closing's last call is the run's (its probabilities too, up to what the opening
+    adds offline without changing the call)."""
+    est, contacts = learned
+    row = contacts.loc[log_id]
+    call = _last_call(next(SAMPLE_LOGS.glob(f"{log_id}.*")), "index", "--prior-from", str(est))
+    assert (call["phalanx"], call["link"], call["dip_position"]) == (
+        row["phalanx"], row["link"], row["dip_position"],
+    )  # fmt: skip
+    assert call["p_dip_a"] == pytest.approx(row["p_dip_a"], abs=0.005)
+
+
+def test_the_stream_weighs_the_learned_weights(learned, tmp_path):
+    """A near-boundary DIP contact (hand_024's index finger, p(A) 0.13 under the run's
+    prior) read under priors learned all on μ 0 and all on μ 0.6: friction puts a K_c
+    nearer the joint, so p(A) orders μ 0 < the run's < μ 0.6."""
+    import shutil
+
+    est, contacts = learned
+    row = contacts[contacts["finger"] == "index"].loc["hand_024"]
+    log = SAMPLE_LOGS / "hand_024.mcap"
+    p_a = {}
+    for name, weights in (("mu0", [1.0, 0, 0, 0, 0]), ("mu06", [0, 0, 0, 0, 1.0])):
+        folder = tmp_path / name
+        shutil.copytree(est, folder)
+        manifest = json.loads((folder / "manifest.json").read_text())
+        manifest["friction_prior"]["weights"] = weights
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+        p_a[name] = _last_call(log, "index", "--prior-from", str(folder))["p_dip_a"]
+    run = _last_call(log, "index", "--prior-from", str(est))["p_dip_a"]
+    assert run == pytest.approx(row["p_dip_a"], abs=0.01)
+    assert p_a["mu0"] + 0.05 < run < p_a["mu06"] - 0.05, (p_a, run)
+
+
+def test_prior_from_what_is_not_an_estimate_with_a_learned_prior(learned, tmp_path):
+    """An ingest folder, or an estimate over other friction coefficients: one line, and a
+    non-zero exit."""
+    est, _ = learned
+    log = str(SAMPLE_LOGS / "closing_007.csv")
+    r = _cli("watch", log, "--prior-from", str(est.parent / "ing"))
+    assert r.returncode != 0
+    err = r.stderr.decode().strip().splitlines()
+    assert len(err) == 1 and "not a folder written by `softcontact estimate`" in err[0], err
+    shipped = (ROOT / "pipelines" / "dr_hand_index.toml").read_text(encoding="utf-8")
+    lines = [
+        "friction_coefficients = [0.0, 0.3]" if x.startswith("friction_coefficients") else
+        "friction_prior = []" if x.startswith("friction_prior =") else x
+        for x in shipped.splitlines()
+    ]  # fmt: skip
+    other = tmp_path / "p.toml"
+    other.write_text("\n".join(lines) + "\n")
+    r = _cli("watch", log, "--prior-from", str(est), "--pipeline", str(other))
+    assert r.returncode == 2
+    assert "learned its prior over" in r.stderr.decode()
