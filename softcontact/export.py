@@ -32,7 +32,7 @@ from mcap.writer import CompressionType, Writer
 
 import softcontact
 from softcontact.errors import InputError, UsageError
-from softcontact.io.stagefolder import MANIFEST, atomic_file, read_manifest
+from softcontact.io.stagefolder import atomic_file, stage_manifest
 from softcontact.results import CommandResult
 from softcontact.schema import CONTACTS, TRACES
 
@@ -94,11 +94,7 @@ def _clean(v: Any) -> Any:
 
 def _read_estimates(est: Path) -> tuple[list[dict[str, Any]], list[Path]]:
     """contacts.parquet rows and the trace files, of an estimate folder of ours."""
-    m = read_manifest(est)
-    if m is None or m.get("stage") != "estimate":
-        raise InputError(
-            f"{est}: not a folder written by `softcontact estimate` (no {MANIFEST} of ours)"
-        )
+    stage_manifest(est, "estimate")
     from softcontact.report.inputs import read_contacts
 
     contacts = read_contacts(est).to_dict("records")

@@ -46,11 +46,11 @@ from softcontact.estimate.segment import closing_bounds
 from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
 from softcontact.io.partitions import partition_dir, read_partition, write_partition
 from softcontact.io.stagefolder import (
-    MANIFEST,
     check_ours,
     clean_stale,
     folder_lock,
     read_manifest,
+    stage_manifest,
     staged,
     write_manifest,
 )
@@ -163,13 +163,7 @@ def _digest(ingested: Path, cfg: PipelineConfig) -> str:
 
 def ingest_manifest(ingested: Path) -> dict[str, Any]:
     """The manifest of an ingested folder; InputError when it is not one of ours."""
-    m = read_manifest(ingested)
-    if m is None or m["stage"] != "ingest":
-        raise InputError(
-            f"{ingested}: not a folder written by `softcontact ingest` (no {MANIFEST} of "
-            "ours); run ingest first"
-        )
-    return m
+    return stage_manifest(ingested, "ingest")
 
 
 def _read_logs(ingested: Path) -> pa.Table:
@@ -487,10 +481,7 @@ def with_learned_prior(cfg: PipelineConfig, estimates: Path) -> PipelineConfig:
     ConfigError
         It was learned over other friction coefficients than ``cfg`` weighs.
     """
-    m = read_manifest(Path(estimates))
-    if m is None or m["stage"] != STAGE:
-        raise InputError(f"{estimates}: not a folder written by `softcontact estimate`")
-    fit = FrictionPriorFit.from_record(m.get("friction_prior"))
+    fit = FrictionPriorFit.from_record(stage_manifest(estimates, STAGE).get("friction_prior"))
     if fit is None:
         raise InputError(
             f"{estimates}: its run learned no friction prior (friction_prior_from_run off, "
@@ -504,8 +495,7 @@ def with_learned_prior(cfg: PipelineConfig, estimates: Path) -> PipelineConfig:
             source=cfg.source,
             key="estimate.friction_coefficients",
         )
-    est = replace(cfg.estimate, friction_prior=fit.weights)
-    return replace(cfg, estimate=est)
+    return cfg.replace(estimate=replace(cfg.estimate, friction_prior=fit.weights))
 
 
 def _finger_config(cfg: PipelineConfig, finger: str) -> PipelineConfig:

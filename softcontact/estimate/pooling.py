@@ -51,13 +51,15 @@ class FrictionPriorFit:
     def from_record(cls, record: object) -> FrictionPriorFit | None:
         """The fit from its record in a manifest (``dataclasses.asdict`` of one, read back
         from JSON); None for no record or one that is not a fit's."""
+        if not isinstance(record, dict):
+            return None
         try:
             return cls(
-                tuple(float(m) for m in record["coefficients"]),  # type: ignore[index]
-                tuple(float(w) for w in record["weights"]),  # type: ignore[index]
-                tuple(float(w) for w in record["prior"]),  # type: ignore[index]
-                int(record["contacts"]),  # type: ignore[index]
-                int(record["steps"]),  # type: ignore[index]
+                tuple(float(m) for m in record["coefficients"]),
+                tuple(float(w) for w in record["weights"]),
+                tuple(float(w) for w in record["prior"]),
+                int(record["contacts"]),
+                int(record["steps"]),
             )
         except (TypeError, KeyError, ValueError):
             return None

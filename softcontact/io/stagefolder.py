@@ -39,7 +39,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from softcontact.errors import OutputError, check_interrupted
+from softcontact.errors import InputError, OutputError, check_interrupted
 from softcontact.results import warn_stderr
 
 if TYPE_CHECKING:
@@ -60,6 +60,7 @@ __all__ = [
     "pid_alive",
     "published",
     "read_manifest",
+    "stage_manifest",
     "staged",
     "write_manifest",
 ]
@@ -150,6 +151,18 @@ def read_manifest(folder: Path) -> dict[str, Any] | None:
         return None
     if not isinstance(m, dict) or m.get("written_by") != WRITER or "stage" not in m:
         return None
+    return m
+
+
+def stage_manifest(folder: Path, stage: str) -> dict[str, Any]:
+    """The manifest of ``folder``, a ``stage`` output of ours; InputError (one line, naming
+    the folder and the command to run first) when it is not one."""
+    m = read_manifest(folder)
+    if m is None or m.get("stage") != stage:
+        raise InputError(
+            f"{folder}: not a folder written by `softcontact {stage}` (no {MANIFEST} of "
+            f"ours); run {stage} first"
+        )
     return m
 
 

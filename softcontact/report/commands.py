@@ -45,11 +45,11 @@ from softcontact.errors import EXIT_OK, InputError, UsageError
 from softcontact.estimate.pooling import FrictionPriorFit
 from softcontact.ingest.settings import compare_settings, ingest_settings
 from softcontact.io.stagefolder import (
-    MANIFEST,
     check_ours,
     clean_stale,
     folder_lock,
     read_manifest,
+    stage_manifest,
     staged,
     write_manifest,
 )
@@ -151,12 +151,7 @@ def _settings_differ(
 ) -> list[str]:
     """The ingest-stage keys in which the estimates' pipeline differs from ``cfg`` (said on
     stderr); InputError when ``estimates`` is not an estimate output of ours."""
-    m = read_manifest(estimates)
-    if m is None or m["stage"] != "estimate":
-        raise InputError(
-            f"{estimates}: not a folder written by `softcontact estimate` (no {MANIFEST} of "
-            "ours); run estimate first"
-        )
+    m = stage_manifest(estimates, "estimate")
     recorded = m.get("ingest_settings") or {}
     own = ingest_settings(cfg)
     diff = compare_settings(recorded, own)
