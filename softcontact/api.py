@@ -83,7 +83,7 @@ def estimate_logs(
     from softcontact.estimate.commands import (
         bad_input_row,
         estimate_closings,
-        pool_friction,
+        pool_run,
         typed_row,
     )
     from softcontact.ingest import read_log as read_one
@@ -105,6 +105,6 @@ def estimate_logs(
             for c in estimate_closings(f.samples, ctx):
                 rows.append({"log_id": lr.log_id, "finger": f.finger, **c.row()})
                 bases.append(c.estimate.basis)
-    pool_friction(rows, bases, cfg, context=lambda _finger: ctx)
+    pool_run(rows, bases, cfg, context=lambda _finger: ctx)
     table = pa.Table.from_pylist([typed_row(r) for r in rows], schema=CONTACTS)
     return table.to_pandas()

@@ -541,7 +541,7 @@ def watch(
         Path | None,
         typer.Option(
             "--prior-from",
-            help="An estimate output whose run's learned friction prior to classify under.",
+            help="An estimate output whose run's learned friction prior and gains to use.",
         ),
     ] = None,
 ) -> None:
@@ -551,17 +551,18 @@ def watch(
     from softcontact.online.watch import run_watch
 
     cfg = _load(pipeline)
+    gains = None
     if prior_from is not None:
-        from softcontact.estimate.commands import with_learned_prior
+        from softcontact.estimate.commands import learned_from
 
-        cfg = with_learned_prior(cfg, prior_from)
+        cfg, gains = learned_from(cfg, prior_from)
 
     def write(ev: Any) -> None:
         sys.stdout.write((ev.json() if jsonl else _event_text(ev)) + "\n")
         sys.stdout.flush()
 
     try:
-        run_watch(log, cfg, follow=follow, write=write)
+        run_watch(log, cfg, follow=follow, write=write, gains=gains)
     except (Interrupted, KeyboardInterrupt):
         if not follow:
             raise

@@ -299,6 +299,11 @@ class EstimateConfig:
     #: How many contacts' worth ``friction_prior`` counts for when it is learned from the
     #: run (the Dirichlet prior's total pseudo-count).
     friction_prior_pseudocount: float = 3.0
+    #: Pool the gain correction over each finger's closings in the run (docs/model.md
+    #: §9.4): the current-to-torque gain is the actuator's, shared by its closings, while
+    #: each closing's own preshaping slope measures it with noise. False: each closing
+    #: with its own, as the online estimator does.
+    gain_from_run: bool = True
 
 
 @dataclass(frozen=True)

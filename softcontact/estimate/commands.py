@@ -23,7 +23,7 @@ import shutil
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,12 @@ from softcontact.estimate.detect import (
     estimate_finger,
     reclassify,
 )
-from softcontact.estimate.pooling import FrictionPriorFit, fit_friction_prior
+from softcontact.estimate.pooling import (
+    FrictionPriorFit,
+    GainFit,
+    fit_friction_prior,
+    fit_run_gain,
+)
 from softcontact.estimate.segment import closing_bounds
 from softcontact.ingest.settings import compare_settings, ingest_settings, settings_digest
 from softcontact.io.partitions import partition_dir, read_partition, write_partition
@@ -64,15 +69,16 @@ __all__ = [
     "ClosingResult",
     "EstimateDone",
     "EstimateTask",
+    "RunPooling",
     "bad_input_row",
     "estimate_closings",
     "estimate_log",
     "estimate_table",
     "ingest_manifest",
-    "pool_friction",
+    "learned_from",
+    "pool_run",
     "run_estimate",
     "typed_row",
-    "with_learned_prior",
 ]
 
 STAGE = "estimate"
@@ -242,11 +248,11 @@ def run_estimate(
         clean_stale(out.parent)
         if not force and _up_to_date(out, digest):
             rows = pq.read_table(out / "contacts.parquet").to_pylist()
-            learned = FrictionPriorFit.from_record(read_manifest(out).get("friction_prior"))
-            return _result(rows, out, skipped=True, elapsed=0.0, fit=learned)
+            learned = RunPooling.from_manifest(read_manifest(out))
+            return _result(rows, out, skipped=True, elapsed=0.0, pooling=learned)
         t0 = time.perf_counter()
         with staged(out) as stage:
-            rows, compute, fit = _estimate_all(
+            rows, compute, pooling = _estimate_all(
                 ingested,
                 logs,
                 cfg,
@@ -267,10 +273,10 @@ def run_estimate(
                 ingest_settings=own,
                 ingest_settings_digest=settings_digest(own),
                 rederived=rederived,
-                friction_prior=None if fit is None else asdict(fit),
+                **pooling.record(),
             )
     elapsed = time.perf_counter() - t0
-    return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute, fit=fit)
+    return _result(rows, out, skipped=False, elapsed=elapsed, compute=compute, pooling=pooling)
 
 
 @dataclass(frozen=True)
@@ -290,7 +296,7 @@ class EstimateTask:
 class EstimateDone:
     """What estimating one log gave: its contacts rows, the seconds in the estimator, and
     what each row's classification rests on (None for a row without one), for
-    :func:`pool_friction`."""
+    :func:`pool_run`."""
 
     rows: list[dict[str, Any]]
     compute_s: float
@@ -382,11 +388,11 @@ def _estimate_all(
     *,
     rederive: bool,
     workers: Workers,
-) -> tuple[list[dict[str, Any]], float, FrictionPriorFit | None]:
+) -> tuple[list[dict[str, Any]], float, RunPooling]:
     """Every (log, finger) of LOGS rows ``logs`` that has a finger model: contacts rows
     (traces written into ``stage/traces``), each estimated under its finger's own model and
-    classified under the friction prior learned from them all (:func:`pool_friction`), the
-    seconds spent in the estimator (that second classification included), and that prior."""
+    classified again under what they share, learned from them all (:func:`pool_run`), the
+    seconds spent in the estimator (those classifications included), and what was learned."""
     by_log: dict[str, list[dict[str, Any]]] = {}
     for rec in logs:
         if rec["status"] != "unmapped" and (rec["finger"] is None or cfg.model_for(rec["finger"])):
@@ -405,8 +411,8 @@ def _estimate_all(
             compute += res.compute_s
     c0 = time.perf_counter()
     recs = {(r["log_id"], r["finger"]): r for r in logs}
-    fit = pool_friction(rows, bases, cfg, recs)
-    return rows, compute + time.perf_counter() - c0, fit
+    pooling = pool_run(rows, bases, cfg, recs)
+    return rows, compute + time.perf_counter() - c0, pooling
 
 
 def _contacts_row(
@@ -430,63 +436,139 @@ def _with_partial_note(message: str, rec: dict[str, Any]) -> str:
 _ESTIMATE_COLUMNS = tuple(f.name for f in fields(FingerEstimate) if f.name in CONTACTS.names)
 
 
-def pool_friction(
+@dataclass(frozen=True)
+class RunPooling:
+    """What :func:`pool_run` learned from a run's contacts: the friction prior (None: not
+    learned) and, per finger, the gain its closings share (docs/model.md §9.3, §9.4)."""
+
+    friction: FrictionPriorFit | None = None
+    gains: dict[str, GainFit] = field(default_factory=dict)
+
+    def describe(self) -> list[str]:
+        """One line per learned value, as ``estimate`` prints them."""
+        lines = [f"{finger}: {fit.describe()}" for finger, fit in sorted(self.gains.items())]
+        return lines + ([self.friction.describe()] if self.friction is not None else [])
+
+    def record(self) -> dict[str, Any]:
+        """The manifest's ``friction_prior`` and ``run_gain`` entries."""
+        return {
+            "friction_prior": None if self.friction is None else asdict(self.friction),
+            "run_gain": {finger: fit.record() for finger, fit in sorted(self.gains.items())},
+        }
+
+    @classmethod
+    def from_manifest(cls, manifest: dict[str, Any]) -> RunPooling:
+        """The pooling a manifest records (what its fits' summaries hold)."""
+        gains = {
+            str(finger): fit
+            for finger, rec in (manifest.get("run_gain") or {}).items()
+            if (fit := GainFit.from_record(rec)) is not None
+        }
+        return cls(FrictionPriorFit.from_record(manifest.get("friction_prior")), gains)
+
+
+def pool_run(
     rows: list[dict[str, Any]],
     bases: list[ClassifyBasis | None],
     cfg: PipelineConfig,
     recs: dict[tuple[str, str], dict[str, Any]] | None = None,
     context: Callable[[str], EstimatorContext] | None = None,
-) -> FrictionPriorFit | None:
-    """Learn the friction prior from the classified contacts among ``rows`` (``bases``,
-    aligned with them: each row's :class:`ClassifyBasis`, or None) and classify each of
-    them again under it, updating the rows in place (docs/model.md §9.3). ``recs``: the
-    LOGS records by (log_id, finger), for the note of a partly readable log; ``context``:
-    the estimator context a finger's rows were estimated with (default: its own model's).
-    Returns the learned prior; None, leaving the rows as they are, when the pipeline weighs
-    no friction hypotheses or does not learn the prior (``friction_prior_from_run``), or
-    the rows hold no classified contact."""
+) -> RunPooling:
+    """Learn what the classified contacts among ``rows`` share and classify each of them
+    again under it, updating ``rows`` and ``bases`` (aligned with them: each row's
+    :class:`ClassifyBasis`, or None) in place: first each finger's gain correction
+    (``gain_from_run``, docs/model.md §9.4), then the friction prior
+    (``friction_prior_from_run``, §9.3). ``recs``: the LOGS records by (log_id, finger),
+    for the note of a partly readable log; ``context``: the estimator context a finger's
+    rows were estimated with (default: its own model's)."""
     e = cfg.estimate
+    gains = _pool_gains(rows, bases, cfg, recs, context) if e.gain_from_run else {}
     pooled = [
-        (row, b) for row, b in zip(rows, bases, strict=True)
-        if b is not None and b.friction_log_evidence is not None
-    ]  # fmt: skip
+        i for i, b in enumerate(bases) if b is not None and b.friction_log_evidence is not None
+    ]
     if not (e.friction_prior_from_run and pooled):
-        return None
+        return RunPooling(None, gains)
     fit = fit_friction_prior(
-        [b.friction_log_evidence for _, b in pooled],
+        [bases[i].friction_log_evidence for i in pooled],  # type: ignore[union-attr]
         e.friction_coefficients,
         e.friction_prior,
         e.friction_prior_pseudocount,
     )
-    for row, basis in pooled:
-        est = FingerEstimate(**{k: row[k] for k in _ESTIMATE_COLUMNS}, basis=basis)
-        ctx = context(row["finger"]) if context else _context(_finger_config(cfg, row["finger"]))
-        reclassify(est, ctx, fit.weights)
-        row.update(est.row())
-        rec = (recs or {}).get((row["log_id"], row["finger"]))
-        if rec is not None:
-            row["message"] = _with_partial_note(row["message"], rec)
-    return fit
+    for i in pooled:
+        _reclassify_row(rows, bases, i, cfg, recs, context, friction_prior=fit.weights)
+    return RunPooling(fit, gains)
 
 
-def with_learned_prior(cfg: PipelineConfig, estimates: Path) -> PipelineConfig:
-    """``cfg`` with the friction prior that the estimate in ``estimates`` learned from its
-    run as ``estimate.friction_prior`` (docs/model.md §9.3), so that one closing estimated
-    alone (online) is classified as that run classified it.
+def _pool_gains(
+    rows: list[dict[str, Any]],
+    bases: list[ClassifyBasis | None],
+    cfg: PipelineConfig,
+    recs: dict[tuple[str, str], dict[str, Any]] | None,
+    context: Callable[[str], EstimatorContext] | None,
+) -> dict[str, GainFit]:
+    """Step one of :func:`pool_run`: per finger, the gain corrections its closings
+    measured (where one was applied) pooled (:func:`fit_run_gain`), and those closings
+    classified again with theirs. A finger with one such closing keeps it as it is."""
+    by_finger: dict[str, list[int]] = {}
+    for i, b in enumerate(bases):
+        if b is not None and b.gain_sd > 0.0:
+            by_finger.setdefault(rows[i]["finger"], []).append(i)
+    fits: dict[str, GainFit] = {}
+    for finger, idx in sorted(by_finger.items()):
+        if len(idx) < 2:
+            continue
+        fit = fit_run_gain([bases[i].gain for i in idx], [bases[i].gain_sd for i in idx])  # type: ignore[union-attr]
+        fits[finger] = fit
+        for i, g, sd in zip(idx, fit.gains, fit.sds, strict=True):
+            _reclassify_row(rows, bases, i, cfg, recs, context, gain=(g, sd))
+    return fits
+
+
+def _reclassify_row(
+    rows: list[dict[str, Any]],
+    bases: list[ClassifyBasis | None],
+    i: int,
+    cfg: PipelineConfig,
+    recs: dict[tuple[str, str], dict[str, Any]] | None,
+    context: Callable[[str], EstimatorContext] | None,
+    **how: Any,
+) -> None:
+    """Row ``i`` classified again from its basis (:func:`reclassify` with ``how``), the
+    row and its basis replaced, a partly readable log's note kept."""
+    row = rows[i]
+    est = FingerEstimate(**{k: row[k] for k in _ESTIMATE_COLUMNS}, basis=bases[i])
+    ctx = context(row["finger"]) if context else _context(_finger_config(cfg, row["finger"]))
+    reclassify(est, ctx, **how)
+    row.update(est.row())
+    bases[i] = est.basis
+    rec = (recs or {}).get((row["log_id"], row["finger"]))
+    if rec is not None:
+        row["message"] = _with_partial_note(row["message"], rec)
+
+
+def learned_from(cfg: PipelineConfig, estimates: Path) -> tuple[PipelineConfig, dict[str, GainFit]]:
+    """What the estimate in ``estimates`` learned from its run, for one closing estimated
+    alone (online) to be classified as that run classified it: ``cfg`` with the learned
+    friction prior as ``estimate.friction_prior`` (docs/model.md §9.3; as it is when the run
+    learned none), and per finger the gain its closings shared (§9.4), for
+    :class:`~softcontact.online.OnlineEstimator`'s ``gain``.
 
     Raises
     ------
     InputError
-        ``estimates`` is not an estimate output of ours, or its run learned no prior.
+        ``estimates`` is not an estimate output of ours, or its run learned nothing.
     ConfigError
-        It was learned over other friction coefficients than ``cfg`` weighs.
+        It learned its prior over other friction coefficients than ``cfg`` weighs.
     """
-    fit = FrictionPriorFit.from_record(stage_manifest(estimates, STAGE).get("friction_prior"))
-    if fit is None:
+    learned = RunPooling.from_manifest(stage_manifest(estimates, STAGE))
+    fit = learned.friction
+    if fit is None and not learned.gains:
         raise InputError(
-            f"{estimates}: its run learned no friction prior (friction_prior_from_run off, "
-            "or no classified contact)"
+            f"{estimates}: its run learned no friction prior and no gain "
+            "(friction_prior_from_run and gain_from_run off, or no classified contact)"
         )
+    if fit is None:
+        return cfg, learned.gains
     mus = tuple(float(v) for v in cfg.estimate.friction_coefficients)
     if fit.coefficients != mus:
         raise ConfigError(
@@ -495,7 +577,7 @@ def with_learned_prior(cfg: PipelineConfig, estimates: Path) -> PipelineConfig:
             source=cfg.source,
             key="estimate.friction_coefficients",
         )
-    return cfg.replace(estimate=replace(cfg.estimate, friction_prior=fit.weights))
+    return cfg.replace(estimate=replace(cfg.estimate, friction_prior=fit.weights)), learned.gains
 
 
 def _finger_config(cfg: PipelineConfig, finger: str) -> PipelineConfig:
@@ -559,8 +641,9 @@ def _result(
     skipped: bool,
     elapsed: float,
     compute: float = 0.0,
-    fit: FrictionPriorFit | None = None,
+    pooling: RunPooling | None = None,
 ) -> CommandResult:
+    pooling = pooling or RunPooling()
     status = Counter(r["status"] for r in rows)
     detected = sum(bool(r["contact_detected"]) for r in rows)
     phal = Counter(r["phalanx"] for r in rows if r["contact_detected"] and r["phalanx"])
@@ -574,7 +657,7 @@ def _result(
         f"  contact detected: {detected}/{len(rows)}",
         "  phalanx: " + (", ".join(f"{k} {v}" for k, v in sorted(phal.items())) or "-"),
         "  status: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())),
-        *([f"  {fit.describe()}"] if fit is not None else []),
+        *(f"  {line}" for line in pooling.describe()),
         f"  wrote {out / 'contacts.parquet'}",
     ]
     for r in rows:
@@ -589,7 +672,7 @@ def _result(
         "phalanx": dict(phal),
         "elapsed_s": elapsed,
         "compute_s": compute,
-        "friction_prior": None if fit is None else asdict(fit),
+        **pooling.record(),
         "contacts": [typed_row(r) for r in rows],
     }
     return CommandResult(code, summary, "\n".join(lines))

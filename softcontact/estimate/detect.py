@@ -77,6 +77,7 @@ from softcontact.estimate.fitting import (
     noise_sd,
     slope_sd_lagged,
 )
+from softcontact.estimate.pooling import GainFit
 from softcontact.model import (
     FingerModel,
     actuator_angle,
@@ -127,6 +128,10 @@ class EstimatorContext:
     stiffening_per_link: tuple[FloatArray, FloatArray]
     #: The DIP's excess over a longer K_c window, from the model (traced when first needed).
     dip_excess: DipExcess
+    #: The gain an earlier run's closings of this finger shared (docs/model.md §9.4): a
+    #: closing's own correction is pooled with it (:meth:`.GainFit.posterior`). None: each
+    #: closing keeps its own.
+    run_gain: GainFit | None = None
 
     @property
     def breaks_apart(self) -> bool:
@@ -347,6 +352,7 @@ class ContactMeasurement:
     kc_nmm_per_rad: float = float("nan")
     kc_sd_nmm_per_rad: float = float("nan")
     gain: float = 1.0
+    gain_sd: float = 0.0
     note: str = ""
     #: The window (N·mm of T_a after contact) whose secant K_c stands for: the longer DIP
     #: window's is brought back to ``kc_window_nmm``'s.
@@ -761,6 +767,7 @@ def _measure_contact(
         kc_nmm_per_rad=kc,
         kc_sd_nmm_per_rad=kc_sd,
         gain=g,
+        gain_sd=g_sd,
         note=pre.note,
     )
 
@@ -1124,7 +1131,13 @@ def _fill_contact(
         est.status,
         est.message,
         early,
+        gain=g,
+        gain_sd=meas.gain_sd,
     )
+    if ctx.run_gain is not None and basis.gain_sd > 0.0:
+        est.basis = basis
+        reclassify(est, ctx, gain=ctx.run_gain.posterior(g, basis.gain_sd))
+        return
     _classify_into(est, ctx, basis)
 
 
@@ -1290,16 +1303,66 @@ class ClassifyBasis:
     message: str
     early: bool = False
     friction_log_evidence: tuple[float, ...] | None = None
+    #: The gain correction K_c, its SD and ``d_ta_nmm`` are divided by, with its SD (0: not
+    #: a correction measured on this closing, :func:`_preshaping_gain`).
+    gain: float = 1.0
+    gain_sd: float = 0.0
 
 
-def reclassify(est: FingerEstimate, ctx: EstimatorContext, friction_prior: Sequence[float]) -> None:
+def reclassify(
+    est: FingerEstimate,
+    ctx: EstimatorContext,
+    friction_prior: Sequence[float] | None = None,
+    gain: tuple[float, float] | None = None,
+) -> None:
     """Classify ``est``'s contact again from its ``basis`` under ``friction_prior`` (one
-    weight per ``friction_coefficients``), as if the closing had been estimated with it;
-    nothing for an estimate without a classified contact."""
+    weight per ``friction_coefficients``; None: the pipeline's) and, when given, with
+    ``gain`` (value, SD) in place of its own gain correction (:func:`regained`), as if the
+    closing had been estimated with them; nothing for an estimate without a classified
+    contact."""
     if est.basis is None:
         return
+    if gain is not None:
+        own = est.basis.gain
+        est.basis = regained(est.basis, *gain)
+        if est.ta_contact_nmm is not None:
+            est.ta_contact_nmm = est.ta_contact_nmm * own / est.basis.gain
+        est.gain_correction = est.basis.gain
+        est.kc_measured_nmm_per_rad = est.basis.kc_nmm_per_rad
+        est.kc_sd_nmm_per_rad = est.basis.kc_sd_nmm_per_rad
     est.status, est.message = est.basis.status, est.basis.message
-    _classify_into(est, ctx, est.basis, tuple(friction_prior))
+    prior = None if friction_prior is None else tuple(friction_prior)
+    _classify_into(est, ctx, est.basis, prior)
+
+
+def regained(basis: ClassifyBasis, gain: float, gain_sd: float) -> ClassifyBasis:
+    """``basis`` with its K_c (and the path shape's, the torque rises) divided by ``gain`` ±
+    ``gain_sd`` instead of its own gain correction: every K_c scales by own/gain, and the
+    own correction's share of its variance, (K_c·σ_g/g)², gives way to the new one's."""
+    scale = basis.gain / gain
+
+    def rescaled(kc: float, sd: float) -> tuple[float, float]:
+        own_sd = kc * basis.gain_sd / basis.gain
+        rest = math.sqrt(max(sd**2 - own_sd**2, 0.0)) * scale
+        return kc * scale, math.hypot(rest, kc * scale * gain_sd / gain)
+
+    kc, kc_sd = rescaled(basis.kc_nmm_per_rad, basis.kc_sd_nmm_per_rad)
+    shape, opening = basis.shape, basis.opening
+    if shape is not None:
+        long_kc, long_sd = rescaled(shape.kc_nmm_per_rad, shape.kc_sd_nmm_per_rad)
+        shape = replace(shape, kc_nmm_per_rad=long_kc, kc_sd_nmm_per_rad=long_sd)
+    if opening is not None:
+        opening = replace(opening, rise_nmm=opening.rise_nmm * scale)
+    return replace(
+        basis,
+        kc_nmm_per_rad=kc,
+        kc_sd_nmm_per_rad=kc_sd,
+        d_ta_nmm=basis.d_ta_nmm * scale,
+        shape=shape,
+        opening=opening,
+        gain=gain,
+        gain_sd=gain_sd,
+    )
 
 
 def _classify_into(

@@ -1,4 +1,5 @@
-"""The friction prior learned from a run's contacts (docs/model.md §9.3).
+"""What a run's contacts share, learned from them all: the friction prior (docs/model.md
+§9.3) and the current-to-torque gain (§9.4).
 
 Near the DIP's A/B boundary a contact's K_c does not tell the object's friction μ from the
 contact's position: each μ puts the same K_c at another place. Alone, such a contact is
@@ -23,12 +24,15 @@ at 0.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["FrictionPriorFit", "fit_friction_prior"]
+FloatArray = NDArray[np.float64]
+
+__all__ = ["FrictionPriorFit", "GainFit", "fit_friction_prior", "fit_run_gain"]
 
 #: EM stops when no weight moves by more than this in one step ...
 _TOLERANCE = 1e-12
@@ -116,3 +120,128 @@ def fit_friction_prior(
         int(ev.shape[0]),
         steps,
     )
+
+
+@dataclass(frozen=True)
+class GainFit:
+    """The gain correction one finger's closings share (docs/model.md §9.4): from
+    ``closings`` per-closing corrections, their precision-weighted ``mean`` (± ``mean_sd``)
+    and the spread ``tau`` of the true gains between closings beyond their measurement
+    error; ``gains`` and ``sds``: each closing's correction pooled with the others'."""
+
+    closings: int
+    mean: float
+    mean_sd: float
+    tau: float
+    gains: tuple[float, ...]
+    sds: tuple[float, ...]
+    #: Closings left out of the fit: their own gain is not the others' (:data:`GAIN_OUTLIER_Z`).
+    outliers: int = 0
+
+    def describe(self) -> str:
+        """``gain 0.998 ± 0.004 from 32 closings (spread between them 0.000)``."""
+        kept = f"; {self.outliers} left out, off the straight free curve" if self.outliers else ""
+        return (
+            f"gain {self.mean:.3f} ± {self.mean_sd:.3f} from {self.closings} closings "
+            f"(spread between them {self.tau:.3f}{kept})"
+        )
+
+    def posterior(self, gain: float, sd: float) -> tuple[float, float]:
+        """A closing's gain (value, SD) given its own correction ``gain`` ± ``sd`` and the
+        closings of this fit: μ + B (g − μ), variance B s² + (1 − B)² V, B = τ²/(τ² + s²)
+        (:func:`fit_run_gain`)."""
+        tau2 = self.tau**2
+        shrink = tau2 / (tau2 + sd**2)
+        var = shrink * sd**2 + (1.0 - shrink) ** 2 * self.mean_sd**2
+        return self.mean + shrink * (gain - self.mean), math.sqrt(var)
+
+    @classmethod
+    def from_record(cls, record: object) -> GainFit | None:
+        """The fit's summary from its :meth:`record` read back from JSON (no per-closing
+        values); None for anything else."""
+        if not isinstance(record, dict):
+            return None
+        try:
+            return cls(
+                int(record["closings"]),
+                float(record["mean"]),
+                float(record["mean_sd"]),
+                float(record["tau"]),
+                (),
+                (),
+                int(record["outliers"]),
+            )
+        except (TypeError, KeyError, ValueError):
+            return None
+
+    def record(self) -> dict[str, float | int]:
+        """The fit's summary for a manifest (the per-closing values are in the rows)."""
+        return {"closings": self.closings, "mean": self.mean, "mean_sd": self.mean_sd,
+                "tau": self.tau, "outliers": self.outliers}  # fmt: skip
+
+
+#: A closing whose own gain lies further than this many SDs from the others' is not
+#: measuring the same gain (its preshaping span is off the straight free curve: a joint
+#: still held, a lag's transient): it is left out of the fit (docs/model.md §9.4).
+GAIN_OUTLIER_Z = 3.0
+
+
+def fit_run_gain(gains: ArrayLike, sds: ArrayLike) -> GainFit:
+    """The gain correction of a finger's closings, each pooled with the others'
+    (random effects, docs/model.md §9.4).
+
+    Closing i measured g_i ± s_i. Its true gain is drawn about a common mean μ with a
+    spread τ (τ = 0: one gain for all). τ² is the method-of-moments (DerSimonian–Laird)
+    estimate: Q = Σ w_i (g_i − ḡ)², w_i = 1/s_i², and τ² = max(0, (Q − (n − 1)) /
+    (Σw − Σw²/Σw)); μ is the mean weighted by 1/(s_i² + τ²), with variance V = 1/Σ 1/(s_i² +
+    τ²). Each closing's gain is then its posterior mean μ + B_i (g_i − μ), with
+    B_i = τ²/(τ² + s_i²), and variance B_i s_i² + (1 − B_i)² V. A closing further than
+    :data:`GAIN_OUTLIER_Z` × √(s_i² + τ² + V) from μ is left out of the fit (repeated until
+    the set holds, from the closings near the median, :func:`_robust_start`): what it
+    measured is not the gain, which it takes from the others like every closing. The only
+    closing keeps its own g_i ± s_i.
+    """
+    g = np.asarray(gains, dtype=float).ravel()
+    s = np.asarray(sds, dtype=float).ravel()
+    if g.shape != s.shape or g.size == 0 or not (np.all(np.isfinite(g)) and np.all(s > 0)):
+        raise ValueError("need one finite gain and one SD > 0 per closing, at least one")
+    keep = _robust_start(g, s)
+    for _ in range(g.size):
+        mean, var_mean, tau2 = _random_effects(g[keep], s[keep])
+        new = np.abs(g - mean) <= GAIN_OUTLIER_Z * np.sqrt(s**2 + tau2 + var_mean)
+        if np.array_equal(new, keep) or not new.any():
+            break
+        keep = new
+    mean, var_mean, tau2 = _random_effects(g[keep], s[keep])
+    fit = GainFit(
+        int(keep.sum()),
+        mean,
+        math.sqrt(var_mean),
+        math.sqrt(tau2),
+        (),
+        (),
+        int(g.size - keep.sum()),
+    )
+    post = [fit.posterior(float(gi), float(si)) for gi, si in zip(g, s, strict=True)]
+    return replace(fit, gains=tuple(p for p, _ in post), sds=tuple(sd for _, sd in post))
+
+
+def _robust_start(g: FloatArray, s: FloatArray) -> NDArray[np.bool_]:
+    """The closings the fit starts from: within :data:`GAIN_OUTLIER_Z` of the median, in
+    SDs of their own error and a spread from the median absolute deviation (an outlier
+    would inflate the moment estimate of τ enough to hide itself)."""
+    med = float(np.median(g))
+    spread2 = max((1.4826 * float(np.median(np.abs(g - med)))) ** 2 - float(np.median(s**2)), 0.0)
+    start = np.abs(g - med) <= GAIN_OUTLIER_Z * np.sqrt(s**2 + spread2)
+    return start if start.sum() >= 2 else np.ones(g.size, dtype=bool)
+
+
+def _random_effects(g: FloatArray, s: FloatArray) -> tuple[float, float, float]:
+    """(μ, V, τ²) of :func:`fit_run_gain` for the closings given."""
+    w = 1.0 / s**2
+    fixed = float(np.sum(w * g) / np.sum(w))
+    q = float(np.sum(w * (g - fixed) ** 2))
+    denom = float(np.sum(w) - np.sum(w**2) / np.sum(w))
+    tau2 = max(0.0, (q - (g.size - 1)) / denom) if denom > 0 else 0.0
+    w_re = 1.0 / (s**2 + tau2)
+    return float(np.sum(w_re * g) / np.sum(w_re)), 1.0 / float(np.sum(w_re)), tau2

@@ -26,7 +26,7 @@ boundary, so any chunking of a stream gives the same events.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -53,6 +53,7 @@ from softcontact.estimate.detect import (
     longer_window_nmm,
 )
 from softcontact.estimate.fitting import hinge_scan
+from softcontact.estimate.pooling import GainFit
 from softcontact.estimate.segment import _rest_middle
 from softcontact.online.buffer import SampleBuffer
 from softcontact.online.causal import CausalState
@@ -119,6 +120,9 @@ class OnlineEstimator:
     and returns the :class:`~softcontact.online.events.Event` s that became certain;
     :meth:`finish` ends the stream (the closing in progress is estimated on what came).
     ``finger`` is the stream's finger id; the pipeline's joint map names its model.
+    ``gain``: the gain an earlier run's closings of this finger shared (its estimate's
+    ``run_gain``), with which each closing's own correction is pooled, as that run did
+    (docs/model.md §9.4); None: each closing keeps its own.
     """
 
     def __init__(
@@ -126,6 +130,7 @@ class OnlineEstimator:
         pipeline: PipelineConfig,
         finger: str | None = None,
         settings: OnlineSettings | None = None,
+        gain: GainFit | None = None,
     ) -> None:
         name = finger if finger is not None else pipeline.finger.name
         model = pipeline.model_for(name)
@@ -134,7 +139,8 @@ class OnlineEstimator:
         self.cfg = pipeline if model is pipeline.finger else pipeline.replace(finger=model)
         self.finger = name
         self.settings = settings or OnlineSettings()
-        self.ctx: EstimatorContext = _context(self.cfg)
+        ctx = _context(self.cfg)
+        self.ctx: EstimatorContext = ctx if gain is None else replace(ctx, run_gain=gain)
         self._causal = CausalState(self.cfg)
         self._buf = SampleBuffer()
         self._det: Stiffening | None = None

@@ -33,6 +33,7 @@ import numpy as np
 
 from softcontact.config import PipelineConfig
 from softcontact.errors import ReaderError, UsageError
+from softcontact.estimate.pooling import GainFit
 from softcontact.ingest.backends import MCAP_MAGIC, backend_for, wrap_period_rad
 from softcontact.ingest.backends.csv_ import _TIME_SCALE
 from softcontact.online.estimator import OnlineEstimator
@@ -245,15 +246,17 @@ def run_watch(
     follow: bool,
     write: Callable[[Event], None],
     poll_s: float = 0.05,
+    gains: dict[str, GainFit] | None = None,
 ) -> int:
     """Estimate every finger of ``log`` online and ``write`` each event; the number of
-    events. Samples out of time order within a finger are a ReaderError naming the log."""
+    events. Samples out of time order within a finger are a ReaderError naming the log.
+    ``gains``: per finger, the gain an earlier run's closings shared (:class:`OnlineEstimator`)."""
     fingers: dict[str, OnlineEstimator | None] = {}
     n = 0
     for batch in batches(log, cfg, follow=follow, poll_s=poll_s):
         for f, t, c, p in _merged(batch):
             if f not in fingers:
-                fingers[f] = _estimator(log, cfg, f)
+                fingers[f] = _estimator(log, cfg, f, (gains or {}).get(f))
             est = fingers[f]
             if est is None:
                 continue
@@ -267,14 +270,16 @@ def run_watch(
     return n
 
 
-def _estimator(log: str, cfg: PipelineConfig, finger: str) -> OnlineEstimator | None:
+def _estimator(
+    log: str, cfg: PipelineConfig, finger: str, gain: GainFit | None = None
+) -> OnlineEstimator | None:
     """The estimator of a finger id, or None (with a warning) when no model maps it."""
     from softcontact.results import warn_stderr
 
     if cfg.model_for(finger) is None:
         warn_stderr(f"{log}: finger {finger!r} not estimated: {cfg.unmapped_reason(finger)}")
         return None
-    return OnlineEstimator(cfg, finger=finger)
+    return OnlineEstimator(cfg, finger=finger, gain=gain)
 
 
 def _guarded_update(log: str, est: OnlineEstimator, t: float, c: float, p: float) -> list[Event]:

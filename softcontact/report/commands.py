@@ -42,7 +42,7 @@ import pyarrow.parquet as pq
 import softcontact
 from softcontact.config import PipelineConfig
 from softcontact.errors import EXIT_OK, InputError, UsageError
-from softcontact.estimate.pooling import FrictionPriorFit
+from softcontact.estimate.commands import RunPooling
 from softcontact.ingest.settings import compare_settings, ingest_settings
 from softcontact.io.stagefolder import (
     check_ours,
@@ -207,9 +207,15 @@ def _report(
             "The estimates were made with other ingest settings than this report's pipeline "
             f"({', '.join(differ)})."
         )
-    learned = FrictionPriorFit.from_record((read_manifest(estimates) or {}).get("friction_prior"))
-    if learned is not None:
-        notes.append(f"Contacts classified under the {learned.describe()} (docs/model.md §9.3).")
+    learned = RunPooling.from_manifest(read_manifest(estimates) or {})
+    for finger, fit in sorted(learned.gains.items()):
+        notes.append(
+            f"K_c of finger {finger} corrected by the {fit.describe()} (docs/model.md §9.4)."
+        )
+    if learned.friction is not None:
+        notes.append(
+            f"Contacts classified under the {learned.friction.describe()} (docs/model.md §9.3)."
+        )
     generated = datetime.now(UTC).replace(microsecond=0).isoformat()
     provenance = [
         ("pipeline", cfg.name),

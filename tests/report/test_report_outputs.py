@@ -215,15 +215,18 @@ def test_empty_estimates(tmp_path):
     _not_blank(tmp_path / "r" / "kc_distribution.png")
 
 
-def test_the_learned_friction_prior_is_a_note(tmp_path):
-    """An estimate that learned its friction prior says so on the page; one that did not
-    (the fakes' manifest) has no such note."""
+def test_the_learned_friction_prior_and_gain_are_notes(tmp_path):
+    """An estimate that learned its friction prior and a finger's gain says so on the page;
+    one that did not (the fakes' manifest) has no such note."""
     import json
 
     est, labels = build(tmp_path, CASES[:3])
     res = run_report(est, CFG, tmp_path / "plain", labels=labels, max_traces=0)
-    assert not any("friction prior" in n for n in res.summary["notes"])
+    assert not any("friction prior" in n or "gain" in n for n in res.summary["notes"])
     manifest = json.loads((est / "manifest.json").read_text())
+    manifest["run_gain"] = {
+        "index": {"closings": 9, "mean": 1.012, "mean_sd": 0.004, "tau": 0.0, "outliers": 1}
+    }
     manifest["friction_prior"] = {
         "coefficients": [0.0, 0.6], "weights": [0.8, 0.2], "prior": [0.5, 0.5],
         "contacts": 7, "steps": 40,
@@ -232,3 +235,4 @@ def test_the_learned_friction_prior_is_a_note(tmp_path):
     res = run_report(est, CFG, tmp_path / "learned", labels=labels, max_traces=0)
     page = (tmp_path / "learned" / "index.html").read_text(encoding="utf-8")
     assert "friction prior from 7 contacts: μ 0 0.80, 0.6 0.20" in page
+    assert "finger index corrected by the gain 1.012 ± 0.004 from 9 closings" in page
