@@ -21,11 +21,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -104,6 +106,42 @@ def dip_away_from_boundary(corpus: Path, estimates: Path, margin: float = 0.1) -
     return f"DIP A/B at >= {margin:g} from the boundary {int(ok.sum())}/{int(far.sum())}"
 
 
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a rate k/n (95 % at z = 1.96): with 32 closings one
+    miss more or less moves the rate by 3 %, and the interval says how little that tells."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def dip_precision(corpus: Path, estimates: Path) -> tuple[str, int, int, list[float]]:
+    """DIP A/B among detected DIP contacts called DIP, with its Wilson interval, and the
+    error of the position itself (estimate − truth, fraction of the link), which counts
+    every contact and not only those the boundary happens to split: the line, the right
+    calls, the calls and the errors."""
+    df = _joined(corpus, estimates)
+    dip = df[
+        df["contact_detected"].astype(bool) & (df["link_true"] == 7) & (df["phalanx"] == "DIP")
+    ]
+    right, n = int((dip["dip_position"] == dip["dip_position_true"]).sum()), len(dip)
+    err = (dip["position_fraction"] - dip["position_fraction_true"]).astype(float).tolist()
+    return _precision_line(right, n, err), right, n, err
+
+
+def _precision_line(right: int, n: int, err: list[float]) -> str:
+    lo, hi = wilson_interval(right, n)
+    e = np.asarray(err, dtype=float)
+    rms = float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+    bias = float(np.mean(e)) if e.size else float("nan")
+    return (
+        f"DIP A/B {right}/{n} (95 % CI {100 * lo:.0f}–{100 * hi:.0f} %); position error "
+        f"RMS {rms:.3f}, mean {bias:+.3f} of the link"
+    )
+
+
 def _effects(label: str, fx: Effects) -> Effects:
     """The corpus's effects with the base current noise where it is not the effect."""
     if label != "noise 5 mA" and not label.startswith("all"):
@@ -118,6 +156,8 @@ def dip_rows(root: Path, n: int, only: str, workers: int) -> None:
     cfg = load_pipeline()
     print(f"\n== DIP only: {n} closings per corpus, all on the last link (after calibrate)")
     print(HEADER)
+    right = total = 0
+    errors: list[float] = []
     for k, (label, fx) in enumerate(CORPORA):
         if only not in label:
             continue
@@ -126,8 +166,12 @@ def dip_rows(root: Path, n: int, only: str, workers: int) -> None:
         cal, _ = _calibrated(corpus, cfg, corpus / "k")
         print(_row(f"{label}: DIP only", _score(corpus, cal, corpus / "a")))
         far = dip_away_from_boundary(corpus, corpus / "a" / "estimates")
+        line, r, m, err = dip_precision(corpus, corpus / "a" / "estimates")
+        right, total, errors = right + r, total + m, errors + err
         print(f"{'':<34} {far}; engine {t_gen:.0f} s")
+        print(f"{'':<34} {line}")
         sys.stdout.flush()
+    print(f"{'DIP-only corpora together':<34} {_precision_line(right, total, errors)}")
 
 
 def main(argv: list[str] | None = None) -> int:
