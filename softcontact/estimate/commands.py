@@ -476,52 +476,52 @@ def pool_run(
 ) -> RunPooling:
     """Learn what the classified contacts among ``rows`` share and classify each of them
     again under it, updating ``rows`` and ``bases`` (aligned with them: each row's
-    :class:`ClassifyBasis`, or None) in place: first each finger's gain correction
-    (``gain_from_run``, docs/model.md §9.4), then the friction prior
-    (``friction_prior_from_run``, §9.3). ``recs``: the LOGS records by (log_id, finger),
-    for the note of a partly readable log; ``context``: the estimator context a finger's
-    rows were estimated with (default: its own model's)."""
+    :class:`ClassifyBasis`, or None) in place: each finger's gain correction
+    (``gain_from_run``, docs/model.md §9.4) and the friction prior
+    (``friction_prior_from_run``, §9.3), the prior from the evidence of the first
+    classification. ``recs``: the LOGS records by (log_id, finger), for the note of a partly
+    readable log; ``context``: the estimator context a finger's rows were estimated with
+    (default: its own model's)."""
     e = cfg.estimate
-    gains = _pool_gains(rows, bases, cfg, recs, context) if e.gain_from_run else {}
+    gains, pooled_gain = _pool_gains(rows, bases) if e.gain_from_run else ({}, {})
     pooled = [
         i for i, b in enumerate(bases) if b is not None and b.friction_log_evidence is not None
     ]
-    if not (e.friction_prior_from_run and pooled):
-        return RunPooling(None, gains)
-    fit = fit_friction_prior(
-        [bases[i].friction_log_evidence for i in pooled],  # type: ignore[union-attr]
-        e.friction_coefficients,
-        e.friction_prior,
-        e.friction_prior_pseudocount,
-    )
-    for i in pooled:
-        _reclassify_row(rows, bases, i, cfg, recs, context, friction_prior=fit.weights)
+    fit = None
+    if e.friction_prior_from_run and pooled:
+        fit = fit_friction_prior(
+            [bases[i].friction_log_evidence for i in pooled],  # type: ignore[union-attr]
+            e.friction_coefficients,
+            e.friction_prior,
+            e.friction_prior_pseudocount,
+        )
+    prior = None if fit is None else fit.weights
+    for i in sorted(set(pooled_gain) | (set(pooled) if fit is not None else set())):
+        _reclassify_row(
+            rows, bases, i, cfg, recs, context, friction_prior=prior, gain=pooled_gain.get(i)
+        )
     return RunPooling(fit, gains)
 
 
 def _pool_gains(
-    rows: list[dict[str, Any]],
-    bases: list[ClassifyBasis | None],
-    cfg: PipelineConfig,
-    recs: dict[tuple[str, str], dict[str, Any]] | None,
-    context: Callable[[str], EstimatorContext] | None,
-) -> dict[str, GainFit]:
-    """Step one of :func:`pool_run`: per finger, the gain corrections its closings
-    measured (where one was applied) pooled (:func:`fit_run_gain`), and those closings
-    classified again with theirs. A finger with one such closing keeps it as it is."""
+    rows: list[dict[str, Any]], bases: list[ClassifyBasis | None]
+) -> tuple[dict[str, GainFit], dict[int, tuple[float, float]]]:
+    """Per finger, the gain corrections its closings measured (where one was applied)
+    pooled (:func:`fit_run_gain`), and each such row's pooled gain (value, SD) by its index.
+    A finger with one such closing keeps it as it is."""
     by_finger: dict[str, list[int]] = {}
     for i, b in enumerate(bases):
         if b is not None and b.gain_sd > 0.0:
             by_finger.setdefault(rows[i]["finger"], []).append(i)
     fits: dict[str, GainFit] = {}
+    pooled: dict[int, tuple[float, float]] = {}
     for finger, idx in sorted(by_finger.items()):
         if len(idx) < 2:
             continue
         fit = fit_run_gain([bases[i].gain for i in idx], [bases[i].gain_sd for i in idx])  # type: ignore[union-attr]
         fits[finger] = fit
-        for i, g, sd in zip(idx, fit.gains, fit.sds, strict=True):
-            _reclassify_row(rows, bases, i, cfg, recs, context, gain=(g, sd))
-    return fits
+        pooled.update(zip(idx, zip(fit.gains, fit.sds, strict=True), strict=True))
+    return fits, pooled
 
 
 def _reclassify_row(

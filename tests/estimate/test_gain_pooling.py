@@ -242,3 +242,23 @@ def test_one_closing_given_the_runs_gain_is_classified_as_the_run_did(tmp_path):
         assert (alone["phalanx"], alone["dip_position"], alone["status"]) == (
             row["phalanx"], row["dip_position"], row["status"],
         )  # fmt: skip
+
+
+def test_what_a_run_learned_is_handed_on_and_nothing_learned_is_an_error(tmp_path):
+    """``learned_from`` (``watch --prior-from``): a run that pooled its gains but learned no
+    friction prior hands on the gains and leaves the pipeline's prior; a run that learned
+    neither is refused with one line naming the folder."""
+    from softcontact.errors import InputError
+    from softcontact.estimate.commands import learned_from
+
+    ing = _ingested(tmp_path / "ing", cases=dict(list(NOISY.items())[:3]), bad=())
+    est = dataclasses.replace(CFG.estimate, friction_prior_from_run=False)
+    run_estimate(ing, dataclasses.replace(CFG, estimate=est), tmp_path / "gains")
+    cfg, gains = learned_from(CFG, tmp_path / "gains")
+    assert cfg.estimate.friction_prior == CFG.estimate.friction_prior
+    assert set(gains) == {"index"} and gains["index"].closings + gains["index"].outliers == 3
+    nothing = dataclasses.replace(est, gain_from_run=False)
+    run_estimate(ing, dataclasses.replace(CFG, estimate=nothing), tmp_path / "none")
+    with pytest.raises(InputError, match="learned no friction prior and no gain") as exc:
+        learned_from(CFG, tmp_path / "none")
+    assert str(tmp_path / "none") in str(exc.value) and "\n" not in str(exc.value)
