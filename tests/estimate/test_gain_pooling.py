@@ -197,6 +197,7 @@ def test_a_run_pools_its_gain_and_keeps_every_raw_slope(tmp_path):
     b = pd.read_parquet(tmp_path / "alone" / "contacts.parquet").set_index("log_id")
     rec = json.loads((tmp_path / "pooled" / "manifest.json").read_text())["run_gain"]["index"]
     assert rec["closings"] + rec["outliers"] == len(NOISY) and "index: gain" in pooled.text
+    assert "index: gain" in run_estimate(ing, CFG, tmp_path / "pooled").text  # up to date
     assert json.loads((tmp_path / "alone" / "manifest.json").read_text())["run_gain"] == {}
     assert "index: gain" not in alone.text
     # T_a is the pipeline's η times the motor torque, the finger feels the true η's.
