@@ -140,10 +140,10 @@ class GainFit:
 
     def describe(self) -> str:
         """``gain 0.998 ± 0.004 from 32 closings (spread between them 0.000)``."""
-        kept = f"; {self.outliers} left out, off the straight free curve" if self.outliers else ""
+        out = f"; {self.outliers} left out, off the straight free curve" if self.outliers else ""
         return (
             f"gain {self.mean:.3f} ± {self.mean_sd:.3f} from {self.closings} closings "
-            f"(spread between them {self.tau:.3f}{kept})"
+            f"(spread between them {self.tau:.3f}{out})"
         )
 
     def posterior(self, gain: float, sd: float) -> tuple[float, float]:
@@ -212,7 +212,8 @@ def fit_run_gain(gains: ArrayLike, sds: ArrayLike) -> GainFit:
         if np.array_equal(new, keep) or not new.any():
             break
         keep = new
-    mean, var_mean, tau2 = _random_effects(g[keep], s[keep])
+    else:  # the set never held still: the fit of the last one
+        mean, var_mean, tau2 = _random_effects(g[keep], s[keep])
     fit = GainFit(
         int(keep.sum()),
         mean,
