@@ -456,6 +456,19 @@ def _ingest_one(
     return [{**failed, "sha256": sha}] if failed else _rows_for(lr, source, sha, digest), False
 
 
+_HASHER: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _hasher() -> ThreadPoolExecutor:
+    """This process's one hashing thread, started on first use (a thread started per log
+    cost a tenth of a small log's ingest). Keyed by pid: a forked child has the parent's
+    executor but not its thread, so it starts its own."""
+    global _HASHER
+    if _HASHER is None or _HASHER[0] != os.getpid():
+        _HASHER = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="softcontact-sha256"))
+    return _HASHER[1]
+
+
 def _read_hashed(
     path: Path, log_id: str, cfg: PipelineConfig, dest: Path, source: str, digest: str
 ) -> list[dict[str, Any]]:
@@ -466,21 +479,24 @@ def _read_hashed(
     cannot be hashed (then nothing of it is kept)."""
     from softcontact.ingest import read_log
 
-    with ThreadPoolExecutor(1) as pool:
-        hashing: list[Future] = []
+    hashing: list[Future] = []
 
-        def start() -> None:
-            hashing.append(pool.submit(sha256_file, path))
+    def start() -> None:
+        hashing.append(_hasher().submit(sha256_file, path))
 
+    try:
         lr = read_log(path, cfg, log_id=log_id, on_read=start)
         if not hashing:  # the file could not be read: its row still names its bytes
             start()
         failed = _write_samples(lr, dest, path, source, digest)
-        try:
-            sha = hashing[0].result()
-        except OSError:
-            shutil.rmtree(dest.parent, ignore_errors=True)
-            raise
+    finally:
+        if hashing:  # the hash ends before this returns, as it did with its own thread
+            hashing[0].exception()
+    try:
+        sha = hashing[0].result()
+    except OSError:
+        shutil.rmtree(dest.parent, ignore_errors=True)
+        raise
     return [{**failed, "sha256": sha}] if failed else _rows_for(lr, source, sha, digest)
 
 
