@@ -12,6 +12,7 @@ is held at design (η and an overall stiffness scale are confounded).
 from __future__ import annotations
 
 import re
+import statistics
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -100,6 +101,8 @@ def _header(ident: Identification, source: str) -> str:
         f"{_sd_text(ident.preload[n])} rad"
         for n in ident.stiffness
     ]
+    if ident.friction_per_log_a:
+        rows.append(f"# {_per_log_friction(ident).strip()}")
     rows += [f"# not determined: {u}" for u in ident.undetermined]
     return "\n".join(rows) + "\n"
 
@@ -152,6 +155,16 @@ def _finger_table(log: Path, cfg: PipelineConfig, finger: str | None) -> tuple[s
     return finger, tables[finger]
 
 
+def _per_log_friction(ident: Identification) -> str:
+    """The summary's line on the friction fitted per log (the written value is the mean)."""
+    pairs = ", ".join(f"{c * 1e3:.1f}/{o * 1e3:.1f}" for c, o in ident.friction_per_log_a)
+    closing = [c for c, _ in ident.friction_per_log_a]
+    return (
+        f"  friction per log       {pairs} mA (closing/opening; spread "
+        f"{statistics.stdev(closing) * 1e3:.1f} mA); the mean is written"
+    )
+
+
 def _text_summary(ident: Identification, cfg: PipelineConfig, out: Path) -> str:
     """The human summary: each value with its SD, then what was not determined."""
     a = cfg.actuator
@@ -169,6 +182,8 @@ def _text_summary(ident: Identification, cfg: PipelineConfig, out: Path) -> str:
         row("friction opening", ident.friction_opening_a, "mA", 1e3, 2),
         row("lag time constant", ident.tau_s, "s", 1.0, 4),
     ]
+    if ident.friction_per_log_a:
+        lines.append(_per_log_friction(ident))
     for n in ident.stiffness:
         lines.append(row(f"{n} stiffness", ident.stiffness[n], "N·mm/rad", 1.0, 3))
         lines.append(row(f"{n} preload", ident.preload[n], "rad", 1.0, 4))
@@ -243,6 +258,7 @@ def run_calibrate(
         },
         "undetermined": list(ident.undetermined),
         "current_offset_a": list(ident.current_offset_a),
+        "friction_per_log_a": [list(pair) for pair in ident.friction_per_log_a],
         "residual_rms_nmm": ident.residual_rms_nmm,
         "sd_inflation": ident.sd_inflation,
         "n_samples": ident.n_samples,

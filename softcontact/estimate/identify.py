@@ -255,8 +255,9 @@ class Params:
 
     gain: float
     tau: float
-    i_fc: float
-    i_fo: float
+    #: Friction currents (A) closing and opening, one per log (all equal when shared).
+    i_fc: FloatArray
+    i_fo: FloatArray
     i0: FloatArray
     breaks: FloatArray
     incr: FloatArray
@@ -265,18 +266,27 @@ class Params:
 @dataclass(frozen=True)
 class Layout:
     """Which parameters are free: ``mode`` ``joints`` (T_j, a_j each), ``common`` (one
-    preload-torque scale q and one stiffness scale s) or ``none`` (elastic joints at design)."""
+    preload-torque scale q and one stiffness scale s) or ``none`` (elastic joints at design);
+    the friction currents shared by the logs or, ``friction_per_log``, one pair per log."""
 
     mode: str
     n_logs: int
     opening: bool
     tau_free: bool
     tau_fixed: float
+    friction_per_log: bool = False
+
+    def friction_names(self) -> tuple[list[str], list[str]]:
+        """The closing and the opening friction entries' names (no opening: none)."""
+        if not self.friction_per_log:
+            return ["i_fc"], ["i_fo"] if self.opening else []
+        n = range(self.n_logs)
+        return [f"i_fc[{k}]" for k in n], [f"i_fo[{k}]" for k in n] if self.opening else []
 
     def names(self, spec: FreeFingerSpec) -> list[str]:
         """Parameter names in vector order."""
-        out = ["gain_rel"] + (["tau_s"] if self.tau_free else []) + ["i_fc"]
-        out += ["i_fo"] if self.opening else []
+        closing, opening = self.friction_names()
+        out = ["gain_rel"] + (["tau_s"] if self.tau_free else []) + closing + opening
         out += [f"i0[{k}]" for k in range(self.n_logs)]
         if self.mode == "joints":
             out += [f"T[{n}]" for n in spec.names] + [f"a_rel[{n}]" for n in spec.names]
@@ -292,11 +302,13 @@ class Layout:
         tau = self.tau_fixed
         if self.tau_free:
             tau, k = float(x[1]), 2
-        i_fc = float(x[k])
-        k += 1
-        i_fo = spec.friction_opening_a
+        nf = self.n_logs if self.friction_per_log else 1
+        i_fc = np.broadcast_to(np.asarray(x[k : k + nf], dtype=float), (self.n_logs,))
+        k += nf
+        i_fo = np.full(self.n_logs, spec.friction_opening_a)
         if self.opening:
-            i_fo, k = float(x[k]), k + 1
+            i_fo = np.broadcast_to(np.asarray(x[k : k + nf], dtype=float), (self.n_logs,))
+            k += nf
         i0 = np.asarray(x[k : k + self.n_logs], dtype=float)
         k += self.n_logs
         m = len(spec.names)
@@ -306,7 +318,7 @@ class Layout:
             breaks, incr = x[k] * spec.breakaway_nmm, spec.increment / x[k + 1]
         else:
             breaks, incr = spec.breakaway_nmm, spec.increment
-        return Params(float(gain), float(tau), i_fc, float(i_fo), i0, breaks, incr)
+        return Params(float(gain), float(tau), i_fc.copy(), i_fo.copy(), i0, breaks, incr)
 
 
 @dataclass(frozen=True)
@@ -370,6 +382,9 @@ class Identification:
     logs: tuple[str, ...]
     phases: tuple[dict[str, float], ...]
     undetermined: tuple[str, ...] = field(default=())
+    #: Fitted per log (several logs, each with its opening): each log's friction currents
+    #: (A), closing then opening; the two Values above are their means.
+    friction_per_log_a: tuple[tuple[float, float], ...] = ()
     convention: str = (
         "flexure stiffness held at its design value (η and an overall stiffness scale are "
         "confounded in θ_a(T_a))"
@@ -477,7 +492,7 @@ def first_order_lowpass(u: FloatArray, tau_s: float, dt_s: float) -> FloatArray:
 def _torque(p: Params, log: FitLog, k: int) -> FloatArray:
     """T_a (N·mm) from the measured current, with the friction of ``p``."""
     d = log.direction
-    fr = np.where(d > 0, p.i_fc, np.where(d < 0, -p.i_fo, 0.0))
+    fr = np.where(d > 0, p.i_fc[k], np.where(d < 0, -p.i_fo[k], 0.0))
     return p.gain * (log.current_a - fr - p.i0[k])
 
 
@@ -497,7 +512,7 @@ def predict_current(p: Params, log: FitLog, k: int, spec: FreeFingerSpec) -> Flo
     """
     ta = free_curve_inverse(p, spec, log.theta_a_rad + p.tau * log.velocity_rad_s)
     d = log.direction
-    fr = np.where(d > 0, p.i_fc, np.where(d < 0, -p.i_fo, 0.0))
+    fr = np.where(d > 0, p.i_fc[k], np.where(d < 0, -p.i_fo[k], 0.0))
     return ta / p.gain + fr + p.i0[k]
 
 
@@ -528,8 +543,9 @@ def _log_jacobian(
     over = np.maximum(ta[:, None] - p.breaks, 0.0)
     d = log.direction
     cols = [-ta / g**2] + ([log.velocity_rad_s / (cl * g)] if layout.tau_free else [])
-    cols.append(g0 * (d > 0))
-    cols += [-g0 * (d < 0)] if layout.opening else []
+    per = range(layout.n_logs) if layout.friction_per_log else [k]
+    cols += [g0 * (d > 0) * (j == k) for j in per]
+    cols += [-g0 * (d < 0) * (j == k) for j in per] if layout.opening else []
     cols += [np.full(ta.size, g0 * (j == k)) for j in range(layout.n_logs)]
     if layout.mode == "joints":
         cols += list((free * p.incr / (cl * g)[:, None]).T)
@@ -551,10 +567,9 @@ def _jacobian(x: FloatArray, layout: Layout, logs: list[FitLog], spec: FreeFinge
 
 
 def _bounds(layout: Layout, spec: FreeFingerSpec) -> tuple[FloatArray, FloatArray]:
-    lo = [0.05] + ([0.0] if layout.tau_free else []) + [-1.0]
-    hi = [20.0] + ([TAU_MAX_S] if layout.tau_free else []) + [1.0]
-    lo += [-1.0] if layout.opening else []
-    hi += [1.0] if layout.opening else []
+    nf = sum(map(len, layout.friction_names()))
+    lo = [0.05] + ([0.0] if layout.tau_free else []) + [-1.0] * nf
+    hi = [20.0] + ([TAU_MAX_S] if layout.tau_free else []) + [1.0] * nf
     lo += [-1.0] * layout.n_logs
     hi += [1.0] * layout.n_logs
     m = len(spec.names)
@@ -569,8 +584,9 @@ def _bounds(layout: Layout, spec: FreeFingerSpec) -> tuple[FloatArray, FloatArra
 
 def _pack(layout: Layout, p: Params, spec: FreeFingerSpec, q_s: tuple[float, float]) -> FloatArray:
     """A vector for ``layout`` from physical parameters (``q_s`` for the common mode)."""
-    x = [p.gain / spec.gain_nmm_per_a] + ([p.tau] if layout.tau_free else []) + [p.i_fc]
-    x += [p.i_fo] if layout.opening else []
+    x = [p.gain / spec.gain_nmm_per_a] + ([p.tau] if layout.tau_free else [])
+    for values in (p.i_fc, p.i_fo) if layout.opening else (p.i_fc,):
+        x += list(values) if layout.friction_per_log else [float(np.mean(values))]
     x += list(p.i0)
     if layout.mode == "joints":
         x += list(p.breaks) + list(p.incr / spec.increment)
@@ -947,14 +963,19 @@ def assemble(
     tau_sd = fit.sd("tau_s", spec) if lay.tau_free else (fit.tau_sd_s or 0.0)
     tau_sd = math.hypot(tau_sd, fit.tau_choice_sd_s)
     tau_ok = lay.tau_free or fit.tau_sd_s is not None
+    closing, opening = lay.friction_names()
     return Identification(
         efficiency=_value(eta, eta * fit.sd("gain_rel", spec) / fit.x[0], spec.efficiency),
-        friction_closing_a=_value(p.i_fc, fit.sd("i_fc", spec), spec.friction_a),
+        friction_closing_a=_value(*_mean_friction(fit, spec, closing), spec.friction_a),
         friction_opening_a=_value(
-            p.i_fo,
-            fit.sd("i_fo", spec) if lay.opening else 0.0,
+            *(_mean_friction(fit, spec, opening) if opening else (spec.friction_opening_a, 0.0)),
             spec.friction_opening_a,
             ok=lay.opening,
+        ),
+        friction_per_log_a=(
+            tuple(zip(p.i_fc.tolist(), p.i_fo.tolist(), strict=True))
+            if lay.friction_per_log
+            else ()
         ),
         tau_s=_value(p.tau, tau_sd, spec.tau_s, ok=tau_ok),
         stiffness=stiff,
@@ -977,6 +998,29 @@ def assemble(
     )
 
 
+def _mean_friction(fit: ModelFit, spec: FreeFingerSpec, names: list[str]) -> tuple[float, float]:
+    """The mean of the friction entries ``names`` (one shared, or one per log) and its SD:
+    the fit's own, or, where the logs' frictions scatter more than that, the scatter's
+    standard error s/√n (a friction that varies from closing to closing)."""
+    order = fit.layout.names(spec)
+    idx = [order.index(n) for n in names]
+    values = fit.x[idx]
+    n = len(idx)
+    fit_var = float(np.sum(fit.cov[np.ix_(idx, idx)])) / n**2
+    scatter_var = float(np.var(values, ddof=1)) / n if n > 1 else 0.0
+    return float(np.mean(values)), math.sqrt(max(fit_var, scatter_var, 0.0))
+
+
+def _friction_per_log(logs: list[FitLog]) -> bool:
+    """Whether each log gets its own friction currents: a motor's friction varies from
+    closing to closing (with temperature, wear, the tendon's seat), so several logs that
+    share one would leave the difference in the residual, where it reads as lag. Each log
+    needs its rest (for its current offset) and its opening (for its opening friction)."""
+    return len(logs) > 1 and all(
+        log.segments.has_opening and bool(np.any(log.segments.phase == PHASE_REST)) for log in logs
+    )
+
+
 def _nominal(logs: list[FitLog], spec: FreeFingerSpec) -> Params:
     i0 = [
         float(np.mean(log.current_a[log.segments.phase == PHASE_REST]))
@@ -987,8 +1031,8 @@ def _nominal(logs: list[FitLog], spec: FreeFingerSpec) -> Params:
     return Params(
         spec.gain_nmm_per_a,
         spec.tau_s,
-        spec.friction_a,
-        spec.friction_opening_a,
+        np.full(len(logs), spec.friction_a),
+        np.full(len(logs), spec.friction_opening_a),
         np.array(i0),
         spec.breakaway_nmm,
         spec.increment,
@@ -1086,8 +1130,9 @@ def _without_stop_return(log: FitLog, spec: FreeFingerSpec, tau_s: float) -> Fit
 
 
 def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
-    """Fit the finger jointly to the logs (shared finger and friction, a current offset per
-    log) and say what the data could not determine.
+    """Fit the finger jointly to the logs (one finger, a current offset per log, the
+    friction shared or one per log, :func:`_friction_per_log`) and say what the data could
+    not determine.
 
     Raises
     ------
@@ -1098,7 +1143,7 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     check_free_path(logs, spec, nominal)
     opening = any(log.segments.has_opening for log in logs)
     mode = "common" if spec.names else "none"
-    lay = Layout(mode, len(logs), opening, False, 0.0)
+    lay = Layout(mode, len(logs), opening, False, 0.0, _friction_per_log(logs))
     raw = logs
     _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), raw, spec, 0.5)
     f_scale = _robust_scale(best, logs, spec)

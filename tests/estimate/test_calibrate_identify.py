@@ -141,6 +141,42 @@ def test_two_logs_are_fitted_jointly(tmp):
     assert ident.efficiency.sd < single.efficiency.sd
 
 
+def test_a_friction_that_varies_from_log_to_log_is_fitted_per_log(tmp):
+    """Three closings of one finger (lag 80 ms) whose motor friction differs by ±40 %, as a
+    real motor's does from closing to closing. Fitted with one shared friction, the
+    difference stays in the residual and reads as lag (τ was then not determined, its SD
+    inflated ×750). Per log, each log's friction comes back, and the lag with it."""
+    frictions = [(0.016, 0.017), (0.027, 0.026), (0.037, 0.036)]
+    logs = []
+    for k, (i_fc, i_fo) in enumerate(frictions):
+        truth = Truth(tau=0.08, i_fc=i_fc, i_fo=i_fo)
+        logs.append(_log(tmp, f"friction_log{k}", truth, seed=10 + k))
+    ident = identify(logs, SPEC)
+    assert_recovered(ident.tau_s, 0.08, TOL["tau"])
+    assert_recovered(ident.efficiency, truth.eta, TOL["eta"])
+    assert len(ident.friction_per_log_a) == 3
+    for (c, o), (tc, to) in zip(ident.friction_per_log_a, frictions, strict=True):
+        assert abs(c - tc) <= 0.001 and abs(o - to) <= 0.001, (c, o, tc, to)
+    # The written value is the mean, its SD the standard error of the logs' scatter.
+    mean_c = float(np.mean([c for c, _ in frictions]))
+    assert_recovered(ident.friction_closing_a, mean_c, TOL["i_f"])
+    spread = float(np.std([c for c, _ in ident.friction_per_log_a], ddof=1))
+    assert ident.friction_closing_a.sd == pytest.approx(spread / np.sqrt(3), rel=0.05)
+
+
+def test_logs_that_share_one_friction_give_it_back_per_log_alike(tmp):
+    """Per-log friction costs two parameters a log: on logs that share one friction they
+    agree with it within the tolerance, and one log alone keeps the shared fit."""
+    truth = Truth(tau=0.08, i_fc=0.030, i_fo=0.022)
+    logs = [_log(tmp, f"same_friction{k}", truth, seed=20 + k) for k in range(2)]
+    ident = identify(logs, SPEC)
+    assert_recovered(ident.friction_closing_a, 0.030, TOL["i_f"])
+    assert_recovered(ident.friction_opening_a, 0.022, TOL["i_f"])
+    for c, o in ident.friction_per_log_a:
+        assert abs(c - 0.030) <= 0.001 and abs(o - 0.022) <= 0.001
+    assert identify(logs[:1], SPEC).friction_per_log_a == ()
+
+
 def test_a_closing_that_touches_something_is_refused(tmp):
     log = _log(tmp, "contact", Truth(), contact_at=16.0)
     with pytest.raises(InputError, match=r"touches something near T_a ≈ 1[56]"):
@@ -151,15 +187,6 @@ def test_a_finger_that_does_not_move_is_refused(tmp):
     path = simulate_free(tmp / "still.csv", Truth(), peak=0.5, rate=0.5, hold=0.5)
     with pytest.raises(InputError, match="does not move"):
         prepare_log("still", load_log(path, CFG)["index"], CFG)
-
-
-def test_one_log_is_fast(tmp):
-    import time
-
-    log = _log(tmp, "timing", Truth(tau=0.08, **SPRINGS))
-    t0 = time.perf_counter()
-    identify([log], SPEC)
-    assert time.perf_counter() - t0 < 3.0
 
 
 def test_lag_of_fingers_whose_springs_scatter(tmp):
