@@ -97,13 +97,15 @@ def _score(corpus: Path, cfg: PipelineConfig, work: Path) -> dict[str, float]:
 def _calibrated(corpus: Path, cfg: PipelineConfig, work: Path) -> tuple[PipelineConfig, str]:
     """`softcontact calibrate` on the corpus's first free closing; the pipeline it writes."""
     out = work / "calibrated.toml"
+    t0 = time.perf_counter()
     res = run_calibrate([corpus / "calibration" / "free_000.csv"], cfg, out)
+    took = time.perf_counter() - t0
     if res.exit_code != 0:
         return cfg, f"calibrate failed: {res.text.strip().splitlines()[-1]}"
     cal = load_pipeline(out)
     return cal, (
         f"eta {cal.actuator.efficiency:.3f}, i_f {cal.actuator.friction_current_a * 1e3:.1f} mA, "
-        f"{_lag_found(res.summary['values']['lag_time_constant_s'], corpus)}"
+        f"{_lag_found(res.summary['values']['lag_time_constant_s'], corpus)}; {took:.1f} s"
     )
 
 
