@@ -35,6 +35,7 @@ from softcontact import __version__
 from softcontact.config import PipelineConfig
 from softcontact.errors import ConfigError, InputError
 from softcontact.estimate.detect import (
+    SEGMENT_LABELS,
     ClassifyBasis,
     EstimatorContext,
     FingerEstimate,
@@ -628,10 +629,25 @@ def _trace_table(sub: pa.Table, log_id: str, finger: str, c: ClosingResult) -> p
             "theta_a_rad": sub.column("theta_a_rad"),
             "ka_nmm_per_rad": pa.array(tr["ka_nmm_per_rad"], pa.float64(), from_pandas=True),
             "residual_rad": pa.array(tr["residual_rad"], pa.float64()),
-            "segment": pa.array(tr["segment"], pa.string()),
+            "segment": _segment_column(tr["segment"]),
         },
         schema=TRACES,
     )
+
+
+_SEGMENT_DICTIONARY = pa.array(SEGMENT_LABELS, pa.string())
+
+
+def _segment_column(labels: np.ndarray) -> pa.Array:
+    """The traces' ``segment`` labels as an Arrow string column: through their codes (a
+    few comparisons and one cast in C++, where converting each Python string cost a
+    fifth of a log's estimate), or one string at a time if a label is not one of ours."""
+    codes = np.full(len(labels), -1, dtype=np.int8)
+    for k, label in enumerate(SEGMENT_LABELS):
+        codes[labels == label] = k
+    if codes.size and codes.min() < 0:
+        return pa.array(labels, pa.string())
+    return pa.DictionaryArray.from_arrays(pa.array(codes), _SEGMENT_DICTIONARY).cast(pa.string())
 
 
 def _result(

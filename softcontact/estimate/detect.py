@@ -92,7 +92,14 @@ from softcontact.signal.actuation import torque_gain_nmm_per_a
 from softcontact.signal.dynamics import first_order_lag
 from softcontact.signal.noise import median
 
-__all__ = ["ClassifyBasis", "EstimatorContext", "FingerEstimate", "estimate_finger", "reclassify"]
+__all__ = [
+    "SEGMENT_LABELS",
+    "ClassifyBasis",
+    "EstimatorContext",
+    "FingerEstimate",
+    "estimate_finger",
+    "reclassify",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -280,7 +287,9 @@ def _scan_start(thf: FloatArray, theta_rad: float) -> int:
 
 #: Segment codes inside the estimator; :func:`estimate_finger` returns the labels.
 _REST, _PRESHAPING, _CONTACT = 0, 1, 2
-_SEGMENT_LABELS = np.array(["rest", "preshaping", "contact"], dtype=object)
+#: The labels of ``traces["segment"]``, in code order.
+SEGMENT_LABELS = ("rest", "preshaping", "contact")
+_SEGMENT_LABELS = np.array(SEGMENT_LABELS, dtype=object)
 #: How far past the last breakaway (θ_a, rad) the scan starts: the corner the breakaway
 #: leaves in θ_a(T_a), rounded by the filter and the lag, is behind it.
 _BREAK_MARGIN_RAD = 0.03
