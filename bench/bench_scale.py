@@ -89,7 +89,33 @@ def build_corpus(work: Path, n: int, base: int, jobs: int) -> Path:
 
 
 def _tree(pid: int) -> dict[int, int]:
-    """Every descendant of ``pid``, with its parent."""
+    """Every descendant of ``pid``, with its parent: walked down from ``pid`` through each
+    thread's ``children`` list (a few reads, where scanning every process's stat under
+    /proc cost the watcher 4 ms of each 50 ms, CPU taken from the run it measures)."""
+    if not os.path.exists(f"/proc/{pid}/task/{pid}/children"):  # a kernel without it
+        return _tree_by_scan(pid)
+    found: dict[int, int] = {}
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            tasks = os.listdir(f"/proc/{p}/task")
+        except OSError:
+            continue
+        for t in tasks:
+            try:
+                kids = Path(f"/proc/{p}/task/{t}/children").read_text().split()
+            except OSError:
+                continue
+            for c in map(int, kids):
+                if c not in found:
+                    found[c] = p
+                    todo.append(c)
+    return found
+
+
+def _tree_by_scan(pid: int) -> dict[int, int]:
+    """:func:`_tree` from every process's parent under /proc."""
     parent: dict[int, int] = {}
     for d in os.listdir("/proc"):
         if d.isdigit():
