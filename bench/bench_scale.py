@@ -18,6 +18,7 @@ them, ``softcontact ingest`` and ``softcontact estimate`` processes:
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import resource
 import shutil
@@ -236,6 +237,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     n_w = opts.workers or default_workers()
     print(f"== scale: {opts.n:,} closings, ingest + estimate with --workers {n_w}")
+    ref_before = reference_s()
     with tempfile.TemporaryDirectory(prefix="softcontact-scale-") as tmp:
         work = Path(tmp)
         t0 = time.perf_counter()
@@ -253,8 +255,24 @@ def main(argv: list[str] | None = None) -> dict:
         shutil.rmtree(work / "sn")
         full = _stage_pair(logs, work / "full", n_w)
     res = {"n": opts.n, "workers": n_w, "one": one, "many": many, "full": full, "k": k}
+    res["reference_s"] = (ref_before, reference_s())
     _print(res)
     return res
+
+
+def reference_s() -> float:
+    """Seconds of a fixed workload that involves none of softcontact (a Python loop and a
+    numpy sort), best of three: printed before and after the scale runs, so that runs on a
+    machine whose speed drifts (a shared host) can be compared."""
+    rng = np.random.default_rng(0)
+    x = rng.random(2_000_000)
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        sum(i * i for i in range(2_000_000))
+        np.sort(x)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def _print(res: dict) -> None:
@@ -285,6 +303,11 @@ def _print(res: dict) -> None:
     print(
         f"peak memory per worker: {small_w:.0f} MB at {k:,} logs, {full_w:.0f} MB at {n:,} "
         f"logs: {'bounded' if full_w < 1.5 * small_w else 'GROWS with the number of logs'}"
+    )
+    before, after = res["reference_s"]
+    print(
+        f"machine speed: a fixed Python and numpy workload took {before:.2f} s before and "
+        f"{after:.2f} s after these runs (compare between runs)"
     )
     try:
         load = os.getloadavg()[0]
