@@ -102,7 +102,7 @@ def _header(ident: Identification, source: str) -> str:
         for n in ident.stiffness
     ]
     if ident.friction_per_log_a:
-        rows.append(f"# {_per_log_friction(ident).strip()}")
+        rows.append(f"# friction per log: {_per_log_friction(ident)}")
     rows += [f"# not determined: {u}" for u in ident.undetermined]
     return "\n".join(rows) + "\n"
 
@@ -159,10 +159,8 @@ def _per_log_friction(ident: Identification) -> str:
     """The summary's line on the friction fitted per log (the written value is the mean)."""
     pairs = ", ".join(f"{c * 1e3:.1f}/{o * 1e3:.1f}" for c, o in ident.friction_per_log_a)
     closing = [c for c, _ in ident.friction_per_log_a]
-    return (
-        f"  friction per log       {pairs} mA (closing/opening; spread "
-        f"{statistics.stdev(closing) * 1e3:.1f} mA); the mean is written"
-    )
+    spread = statistics.stdev(closing) * 1e3
+    return f"{pairs} mA (closing/opening; spread {spread:.1f} mA); the mean is written"
 
 
 def _text_summary(ident: Identification, cfg: PipelineConfig, out: Path) -> str:
@@ -183,7 +181,7 @@ def _text_summary(ident: Identification, cfg: PipelineConfig, out: Path) -> str:
         row("lag time constant", ident.tau_s, "s", 1.0, 4),
     ]
     if ident.friction_per_log_a:
-        lines.append(_per_log_friction(ident))
+        lines.append(f"  {'friction per log':<22} {_per_log_friction(ident)}")
     for n in ident.stiffness:
         lines.append(row(f"{n} stiffness", ident.stiffness[n], "N·mm/rad", 1.0, 3))
         lines.append(row(f"{n} preload", ident.preload[n], "rad", 1.0, 4))

@@ -155,6 +155,33 @@ def test_calibrate_two_logs_writes_a_pipeline_every_stage_accepts(tmp_path):
         assert r.exit_code == 0, (cmd, r.output)
 
 
+def test_calibrate_prints_each_logs_friction_and_writes_their_mean(tmp_path):
+    from tests.estimate.calib_sim import Truth, simulate_free
+
+    frictions = [(0.018, 0.019), (0.032, 0.030)]
+    logs = [
+        simulate_free(tmp_path / f"f{k}.csv", Truth(tau=0.05, i_fc=c, i_fo=o), seed=5 + k)
+        for k, (c, o) in enumerate(frictions)
+    ]
+    out = tmp_path / "cal.toml"
+    args = ["calibrate", *map(str, logs)]
+    r = CliRunner().invoke(app, [*args, "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    per_log = json.loads(r.stdout)["friction_per_log_a"]
+    assert per_log == [pytest.approx(list(f), abs=0.001) for f in frictions]
+    cal = load_pipeline(out)
+    assert cal.actuator.friction_current_a == pytest.approx(
+        sum(c for c, _ in per_log) / 2, abs=1e-6
+    )
+    assert cal.actuator.friction_current_opening_a == pytest.approx(
+        sum(o for _, o in per_log) / 2, abs=1e-6
+    )
+    assert "# friction per log: " in out.read_text()
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "again.toml")])
+    line = next(x for x in r.output.splitlines() if "friction per log" in x)
+    assert "mA (closing/opening; spread" in line and "the mean is written" in line
+
+
 def test_calibrate_text_says_what_is_not_determined(tmp_path):
     r = CliRunner().invoke(
         app,
