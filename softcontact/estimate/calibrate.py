@@ -169,7 +169,8 @@ def _text_summary(ident: Identification, cfg: PipelineConfig, out: Path) -> str:
 
     def row(label: str, v, unit: str, scale: float = 1.0, nd: int = 4) -> str:
         new = f"{v.value * scale:.{nd}f} ± {v.sd * scale:.{nd}f}" if v.determined else "nominal"
-        return f"  {label:<22} {v.nominal * scale:.{nd}f} -> {new} {unit}"
+        note = f" ({v.note})" if v.note and v.determined else ""
+        return f"  {label:<22} {v.nominal * scale:.{nd}f} -> {new} {unit}{note}"
 
     lines = [
         f"calibrate: {len(ident.logs)} log(s), {ident.n_samples} samples fitted; "
