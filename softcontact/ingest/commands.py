@@ -460,12 +460,15 @@ _HASHER: tuple[int, ThreadPoolExecutor] | None = None
 
 
 def _hasher() -> ThreadPoolExecutor:
-    """This process's one hashing thread, started on first use (a thread started per log
-    cost a tenth of a small log's ingest). Keyed by pid: a forked child has the parent's
-    executor but not its thread, so it starts its own."""
+    """This process's hashing threads, started on first use and kept (a thread started
+    per log cost about 0.3 ms of a small log's 5 ms ingest): one while logs are read one
+    after another, more only for logs read at once in threads (a Dask worker's). Keyed by
+    pid: a forked child has the parent's executor but not its threads, so it starts its
+    own."""
     global _HASHER
     if _HASHER is None or _HASHER[0] != os.getpid():
-        _HASHER = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="softcontact-sha256"))
+        pool = ThreadPoolExecutor(os.cpu_count() or 1, thread_name_prefix="softcontact-sha256")
+        _HASHER = (os.getpid(), pool)
     return _HASHER[1]
 
 
