@@ -267,21 +267,23 @@ class Params:
 class Layout:
     """Which parameters are free: ``mode`` ``joints`` (T_j, a_j each), ``common`` (one
     preload-torque scale q and one stiffness scale s) or ``none`` (elastic joints at design);
-    the friction currents shared by the logs or, ``friction_per_log``, one pair per log."""
+    the closing and the opening friction current each shared by the logs or one per log
+    (``friction_per_log``: closing, opening)."""
 
     mode: str
     n_logs: int
     opening: bool
     tau_free: bool
     tau_fixed: float
-    friction_per_log: bool = False
+    friction_per_log: tuple[bool, bool] = (False, False)
 
     def friction_names(self) -> tuple[list[str], list[str]]:
         """The closing and the opening friction entries' names (no opening: none)."""
-        if not self.friction_per_log:
-            return ["i_fc"], ["i_fo"] if self.opening else []
+        closing, opening = self.friction_per_log
         n = range(self.n_logs)
-        return [f"i_fc[{k}]" for k in n], [f"i_fo[{k}]" for k in n] if self.opening else []
+        names_c = [f"i_fc[{k}]" for k in n] if closing else ["i_fc"]
+        names_o = [f"i_fo[{k}]" for k in n] if opening else ["i_fo"]
+        return names_c, names_o if self.opening else []
 
     def names(self, spec: FreeFingerSpec) -> list[str]:
         """Parameter names in vector order."""
@@ -302,13 +304,13 @@ class Layout:
         tau = self.tau_fixed
         if self.tau_free:
             tau, k = float(x[1]), 2
-        nf = self.n_logs if self.friction_per_log else 1
-        i_fc = np.broadcast_to(np.asarray(x[k : k + nf], dtype=float), (self.n_logs,))
-        k += nf
+        nc, no = (self.n_logs if per else 1 for per in self.friction_per_log)
+        i_fc = np.broadcast_to(np.asarray(x[k : k + nc], dtype=float), (self.n_logs,))
+        k += nc
         i_fo = np.full(self.n_logs, spec.friction_opening_a)
         if self.opening:
-            i_fo = np.broadcast_to(np.asarray(x[k : k + nf], dtype=float), (self.n_logs,))
-            k += nf
+            i_fo = np.broadcast_to(np.asarray(x[k : k + no], dtype=float), (self.n_logs,))
+            k += no
         i0 = np.asarray(x[k : k + self.n_logs], dtype=float)
         k += self.n_logs
         m = len(spec.names)
@@ -382,8 +384,9 @@ class Identification:
     logs: tuple[str, ...]
     phases: tuple[dict[str, float], ...]
     undetermined: tuple[str, ...] = field(default=())
-    #: Fitted per log (several logs, each with its opening): each log's friction currents
-    #: (A), closing then opening; the two Values above are their means.
+    #: Fitted per log (several logs, each with its rest): each log's friction currents (A),
+    #: closing then opening (the opening one shared unless every log opens); the two Values
+    #: above are their means.
     friction_per_log_a: tuple[tuple[float, float], ...] = ()
     convention: str = (
         "flexure stiffness held at its design value (η and an overall stiffness scale are "
@@ -543,9 +546,9 @@ def _log_jacobian(
     over = np.maximum(ta[:, None] - p.breaks, 0.0)
     d = log.direction
     cols = [-ta / g**2] + ([log.velocity_rad_s / (cl * g)] if layout.tau_free else [])
-    per = range(layout.n_logs) if layout.friction_per_log else [k]
-    cols += [g0 * (d > 0) * (j == k) for j in per]
-    cols += [-g0 * (d < 0) * (j == k) for j in per] if layout.opening else []
+    per_c, per_o = (range(layout.n_logs) if per else [k] for per in layout.friction_per_log)
+    cols += [g0 * (d > 0) * (j == k) for j in per_c]
+    cols += [-g0 * (d < 0) * (j == k) for j in per_o] if layout.opening else []
     cols += [np.full(ta.size, g0 * (j == k)) for j in range(layout.n_logs)]
     if layout.mode == "joints":
         cols += list((free * p.incr / (cl * g)[:, None]).T)
@@ -585,8 +588,9 @@ def _bounds(layout: Layout, spec: FreeFingerSpec) -> tuple[FloatArray, FloatArra
 def _pack(layout: Layout, p: Params, spec: FreeFingerSpec, q_s: tuple[float, float]) -> FloatArray:
     """A vector for ``layout`` from physical parameters (``q_s`` for the common mode)."""
     x = [p.gain / spec.gain_nmm_per_a] + ([p.tau] if layout.tau_free else [])
-    for values in (p.i_fc, p.i_fo) if layout.opening else (p.i_fc,):
-        x += list(values) if layout.friction_per_log else [float(np.mean(values))]
+    pairs = zip((p.i_fc, p.i_fo), layout.friction_per_log, strict=True)
+    for values, per_log in list(pairs)[: 2 if layout.opening else 1]:
+        x += list(values) if per_log else [float(np.mean(values))]
     x += list(p.i0)
     if layout.mode == "joints":
         x += list(p.breaks) + list(p.incr / spec.increment)
@@ -974,7 +978,7 @@ def assemble(
         ),
         friction_per_log_a=(
             tuple(zip(p.i_fc.tolist(), p.i_fo.tolist(), strict=True))
-            if lay.friction_per_log
+            if any(lay.friction_per_log)
             else ()
         ),
         tau_s=_value(p.tau, tau_sd, spec.tau_s, ok=tau_ok),
@@ -1011,14 +1015,15 @@ def _mean_friction(fit: ModelFit, spec: FreeFingerSpec, names: list[str]) -> tup
     return float(np.mean(values)), math.sqrt(max(fit_var, scatter_var, 0.0))
 
 
-def _friction_per_log(logs: list[FitLog]) -> bool:
-    """Whether each log gets its own friction currents: a motor's friction varies from
-    closing to closing (with temperature, wear, the tendon's seat), so several logs that
-    share one would leave the difference in the residual, where it reads as lag. Each log
-    needs its rest (for its current offset) and its opening (for its opening friction)."""
-    return len(logs) > 1 and all(
-        log.segments.has_opening and bool(np.any(log.segments.phase == PHASE_REST)) for log in logs
-    )
+def _friction_per_log(logs: list[FitLog]) -> tuple[bool, bool]:
+    """Whether each log gets its own closing and its own opening friction current: a
+    motor's friction varies from closing to closing (with temperature, wear, the tendon's
+    seat), so several logs that share one would leave the difference in the residual,
+    where it reads as lag. The closing friction is each log's when every log has its rest
+    (for its current offset), the opening one when every log also opens (else one,
+    from the logs that open)."""
+    closing = len(logs) > 1 and all(bool(np.any(log.segments.phase == PHASE_REST)) for log in logs)
+    return closing, closing and all(log.segments.has_opening for log in logs)
 
 
 def _nominal(logs: list[FitLog], spec: FreeFingerSpec) -> Params:

@@ -164,6 +164,22 @@ def test_a_friction_that_varies_from_log_to_log_is_fitted_per_log(tmp):
     assert ident.friction_closing_a.sd == pytest.approx(spread / np.sqrt(3), rel=0.05)
 
 
+def test_a_log_without_its_opening_still_gets_its_own_closing_friction(tmp):
+    """Of two closings (frictions 20 and 30 mA, lag 80 ms) one does not open: each keeps
+    its own closing friction, and the opening one is shared (it comes from the log that
+    opens). With one friction for both, the lag came out undetermined."""
+    logs = [
+        _log(tmp, f"half_open{k}", Truth(tau=0.08, i_fc=i_fc, i_fo=0.020), seed=30 + k, opening=op)
+        for k, (i_fc, op) in enumerate([(0.020, True), (0.030, False)])
+    ]
+    ident = identify(logs, SPEC)
+    (c0, o0), (c1, o1) = ident.friction_per_log_a
+    assert abs(c0 - 0.020) <= 0.001 and abs(c1 - 0.030) <= 0.001, (c0, c1)
+    assert o0 == o1
+    assert_recovered(ident.friction_opening_a, 0.020, TOL["i_f"])
+    assert_recovered(ident.tau_s, 0.08, TOL["tau"])
+
+
 def test_logs_that_share_one_friction_give_it_back_per_log_alike(tmp):
     """Per-log friction costs two parameters a log: on logs that share one friction they
     agree with it within the tolerance, and one log alone keeps the shared fit."""
