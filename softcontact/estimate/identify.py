@@ -90,6 +90,9 @@ OPENING_STOP_MARGIN = 1.2
 OPENING_STOP_LAGS = 3.0
 #: Separation (in standard deviations) that makes a quantity "determined".
 SEPARATION_Z = 3.0
+#: A per-joint fit's τ this many SDs above zero shows a lag, where the common scale's τ
+#: is confounded with the breakaways' spread (:func:`_lag_of_joints`).
+LAG_EVIDENCE_Z = 2.0
 #: A fitted compliance increment matches a joint within this |log(a_fit / a_design)|.
 ASSIGN_TOLERANCE = 0.25
 #: Torque bins (N·mm) of the free-path convexity check, and the compliance drop that is contact.
@@ -341,6 +344,9 @@ class ModelFit:
     #: The model choice's part of τ's SD (:func:`_with_lag_of`): reported with it, not
     #: weighed in whether τ is determined.
     tau_choice_sd_s: float = 0.0
+    #: τ fixed at the per-joint fit's because the common scale's is confounded and the
+    #: per-joint fit shows a lag (:func:`_lag_of_joints`): determined whatever its SD.
+    tau_evidenced: bool = False
 
     def params(self, spec: FreeFingerSpec) -> Params:
         """The fit's parameters in physical units."""
@@ -946,9 +952,63 @@ def _check_physical(ident: Identification) -> None:
         )
 
 
+def _lag_confounded(common: ModelFit, per_joint: ModelFit, spec: FreeFingerSpec) -> bool:
+    """Whether a common-scale fit's free τ and its per-joint fit's disagree by more than
+    :data:`SEPARATION_Z` SDs of their difference. The per-joint fit nests the common one, so
+    the common scale is then what is wrong, and its τ is in part the rounding it lends the
+    breakaways' spread: a free closing of an undamped finger drawn ±10 %, sampled at 200 Hz,
+    gave 259 ± 3 ms by the common scale and 0 ± 10 ms per joint (whose increments were not
+    all significant, so the common scale was kept)."""
+    if not common.layout.tau_free or per_joint.layout.mode != "joints":
+        return False
+    tc, tj = common.params(spec).tau, per_joint.params(spec).tau
+    sd = math.hypot(common.sd("tau_s", spec), per_joint.sd("tau_s", spec))
+    return bool(abs(tc - tj) > SEPARATION_Z * sd)
+
+
+def _lag_of_joints(common: ModelFit, per_joint: ModelFit, spec: FreeFingerSpec) -> str:
+    """Whether the common-scale fit is to take the per-joint fit's τ: ``determined`` where
+    the per-joint fit determines it, ``evidenced`` where the common scale's τ is confounded
+    (:func:`_lag_confounded`) and the per-joint τ lies over :data:`LAG_EVIDENCE_Z` SDs
+    above zero (the lag is there, and lies between the two fits, :func:`_with_lag_of`:
+    the same finger with 80 ms of lag and 5 mA of noise at 200 Hz gave 121 ± 18 ms by the
+    common scale and 42 ± 14 ms per joint); else ''."""
+    if _tau_determined(per_joint, spec):
+        return "determined"
+    tj = per_joint.params(spec).tau
+    if _lag_confounded(common, per_joint, spec) and tj > LAG_EVIDENCE_Z * per_joint.sd("tau_s", spec):
+        return "evidenced"
+    return ""
+
+
+def _lag_undetermined(chosen: ModelFit, per_joint: ModelFit | None, spec: FreeFingerSpec) -> str:
+    """Why τ is to be left at nominal ('' when the chosen fit determines it): its SD, or a
+    common scale's τ confounded with the breakaways' spread (:func:`_lag_confounded`)
+    where the per-joint fit shows no lag."""
+    p = chosen.params(spec)
+    if not _tau_determined(chosen, spec):
+        sd = chosen.sd("tau_s", spec) if chosen.layout.tau_free else chosen.tau_sd_s
+        return (
+            f"lag τ: not determined (fit {p.tau:.3f} ± {sd:.3f} s; the logs need a hold, an "
+            "opening or a change of speed); left at nominal"
+        )
+    if per_joint is None or not _lag_confounded(chosen, per_joint, spec):
+        return ""
+    tj, sd_j = per_joint.params(spec).tau, per_joint.sd("tau_s", spec)
+    return (
+        f"lag τ: not determined (the common scale gives {p.tau:.3f} ± "
+        f"{chosen.sd('tau_s', spec):.3f} s and the per-joint fit {tj:.3f} ± {sd_j:.3f} s: the "
+        "common scale takes the breakaways' spread for lag, and the per-joint fit finds none "
+        "it determines); left at nominal"
+    )
+
+
 def _tau_determined(fit: ModelFit, spec: FreeFingerSpec) -> bool:
     """τ is determined when free (or fixed at another fit's value, :func:`_with_lag_of`) and
-    known to max(10 ms, 25 %) at 1σ."""
+    known to max(10 ms, 25 %) at 1σ, or fixed at a per-joint τ that shows a lag the common
+    scale confounds (``evidenced``, :func:`_lag_of_joints`)."""
+    if fit.tau_evidenced:
+        return True
     if not fit.layout.tau_free and fit.tau_sd_s is None:
         return False
     tau = fit.params(spec).tau
@@ -1153,24 +1213,22 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), raw, spec, 0.5)
     f_scale = _robust_scale(best, logs, spec)
     common = fit_model(replace(lay, tau_free=True), _free_tau(best, spec), logs, spec, f_scale)
+    per_joint = None
     if spec.names:
         joints = fit_joints(common, logs, spec, f_scale) if len(spec.names) > 1 else None
         chosen = choose_model(common, joints, logs, spec, f_scale)
-        per_joint = None
         if joints is not None and chosen.layout.mode == "common":
             per_joint, _ = _retune_tau(joints, raw, spec, f_scale)
         chosen, logs = _retune_tau(chosen, raw, spec, f_scale)
-        if per_joint is not None and _tau_determined(per_joint, spec):
+        if per_joint is not None and (use := _lag_of_joints(chosen, per_joint, spec)):
             chosen, logs = _with_lag_of(chosen, per_joint, raw, spec, f_scale)
+            chosen = replace(chosen, tau_evidenced=use == "evidenced")
     else:
         chosen = common
     notes = [] if opening else ["opening friction: no log opens the finger; left at nominal"]
-    if not _tau_determined(chosen, spec):
-        sd = chosen.sd("tau_s", spec)
-        notes.append(
-            f"lag τ: not determined (fit {chosen.params(spec).tau:.3f} ± {sd:.3f} s; the logs "
-            "need a hold, an opening or a change of speed); left at nominal"
-        )
+    lag_note = _lag_undetermined(chosen, per_joint, spec)
+    if lag_note:
+        notes.append(lag_note)
         fixed = replace(chosen.layout, tau_free=False, tau_fixed=spec.tau_s)
         chosen = _refit(chosen, fixed, logs, spec, f_scale)
     check_free_path(logs, spec, chosen.params(spec))
