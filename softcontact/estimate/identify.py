@@ -975,8 +975,8 @@ def _lag_of_joints(common: ModelFit, per_joint: ModelFit, spec: FreeFingerSpec) 
     common scale and 42 ± 14 ms per joint); else ''."""
     if _tau_determined(per_joint, spec):
         return "determined"
-    tj = per_joint.params(spec).tau
-    if _lag_confounded(common, per_joint, spec) and tj > LAG_EVIDENCE_Z * per_joint.sd("tau_s", spec):
+    shows_lag = per_joint.params(spec).tau > LAG_EVIDENCE_Z * per_joint.sd("tau_s", spec)
+    if shows_lag and _lag_confounded(common, per_joint, spec):
         return "evidenced"
     return ""
 

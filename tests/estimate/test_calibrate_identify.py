@@ -225,11 +225,12 @@ def test_lag_of_fingers_whose_springs_scatter(tmp):
 @pytest.mark.parametrize("fs", [1000.0, 200.0])
 def test_no_lag_is_invented_for_undamped_fingers_whose_springs_scatter(tmp, fs):
     """Eight undamped fingers drawn ±10 % (2 mA), sampled at 1 kHz and at 200 Hz: the lag
-    must come out not determined or within 3 SD and 25 ms of zero (measured: 7–20 ms), and the friction within
-    its tolerance (not within 3 of its SDs: the common scale's misfit moves the opening
-    friction by up to 0.5 mA at an SD of 0.07). A common scale whose τ was kept although its per-joint fit disagreed
-    took the breakaways' scatter for lag: 75–281 ms at 1 kHz on four of these fingers, with
-    the friction 17.7–24.5 mA for 27 (its hysteresis shared with the lag)."""
+    must come out not determined or within 3 SD and 25 ms of zero (measured: 7–20 ms), and
+    the friction within its tolerance (not within 3 of its SDs: the common scale's misfit
+    moves the opening friction by up to 0.5 mA at an SD of 0.07). A common scale whose τ
+    was kept although its per-joint fit disagreed took the breakaways' scatter for lag:
+    75–281 ms at 1 kHz on four of these fingers, with the friction 17.7–24.5 mA for 27
+    (its hysteresis shared with the lag)."""
     rng = np.random.default_rng(11)
     for d in range(8):
         ks = {n: float(rng.uniform(0.9, 1.1)) for n in NAMES}
@@ -241,5 +242,6 @@ def test_no_lag_is_invented_for_undamped_fingers_whose_springs_scatter(tmp, fs):
             assert abs(tau.value) <= min(3.0 * tau.sd, 0.025), (d, tau)
         else:
             assert tau.value == SPEC.tau_s, (d, tau)
-        for v, true in ((ident.friction_closing_a, truth.i_fc), (ident.friction_opening_a, truth.i_fo)):
+        frictions = (ident.friction_closing_a, truth.i_fc), (ident.friction_opening_a, truth.i_fo)
+        for v, true in frictions:
             assert v.determined and abs(v.value - true) <= TOL["i_f"], (d, v)
