@@ -59,7 +59,7 @@ CORPORA: list[tuple[str, Effects]] = [
 
 def _corpus(folder: Path, n: int, seed: int, fx: Effects, workers: int, links: tuple = ()) -> float:
     """Write (or reuse) one corpus; the seconds it took (0 when cached)."""
-    key = {"n": n, "seed": seed, "effects": dataclasses.asdict(fx), "k_pen": K_PEN, "v": 2}
+    key = {"n": n, "seed": seed, "effects": dataclasses.asdict(fx), "k_pen": K_PEN, "v": 1}
     if links:
         key["links"] = list(links)
     stamp = folder / "corpus.json"

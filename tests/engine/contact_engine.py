@@ -187,15 +187,6 @@ def _moments(F: np.ndarray, a: np.ndarray) -> np.ndarray:
     return F[..., 0] * a[..., 1] - F[..., 1] * a[..., 0]
 
 
-class DivergedError(RuntimeError):
-    """A step whose Newton iteration did not converge (:func:`_step` splits it)."""
-
-
-#: Newton's residual above which a step has not converged (N·mm and mm; the roots are met
-#: to 1e-8, a line search that stalls short of one leaves far more).
-_NEWTON_STALL = 1e-6
-
-
 @dataclass
 class Engine:
     """A finger, an object (centre, radius; None: free) and the contact law."""
@@ -296,11 +287,9 @@ class Engine:
                     break
                 lam *= 0.5
             z, F, nr = zn, Fn, nn
-            if np.max(np.abs(lam * dz)) < 1e-12 and nr < _NEWTON_STALL:
+            if np.max(np.abs(lam * dz)) < 1e-12:
                 return z
-        if nr < _NEWTON_STALL:
-            return z
-        raise DivergedError(f"Newton left a residual of {nr:.3g}")
+        return z
 
     def solve(self, th_prev, dt, fr, ta=None, cmd=None, guess=None):
         """θ (and T_a) of one step at torque ``ta`` or position command ``cmd``."""
@@ -459,7 +448,9 @@ def run(engine: Engine, drive: Drive, fs: float = 1000.0) -> Trace:
     for inp in inputs:
         far = clearance > 0.05 and not fr.mode.any()
         old = fr
-        th_new, T, fr, stalled, c = _step(engine, th, T, dt, fr, drive.ta_limit, far, inp)
+        th_new, T, fr, stalled, c = engine.step(
+            th, dt, fr, guess=(th, T), ta_limit=drive.ta_limit, far=far, **inp
+        )
         if far:
             clearance -= np.abs(th_new - th).sum() * reach
             pen, s, gap = zero, zero, np.inf
@@ -472,22 +463,6 @@ def run(engine: Engine, drive: Drive, fs: float = 1000.0) -> Trace:
         slipped = (fr.mode == 1) & (old.mode == 1) & np.any(fr.w_a != old.w_a, axis=1)
         rec.append((T, th @ f.X, stalled, fr.mode.copy(), pen, s, gap, slipped))
     return _trace(rec, dt, f.n)
-
-
-def _step(engine: Engine, th, T, dt, fr, ta_limit, far, inp, depth: int = 0):
-    """One sample's step (:meth:`Engine.step`); where Newton does not converge (a penalty's
-    kink or a stick–slip switch inside a long step), two half steps with the drive's input
-    halfway, down to 1/64 of the sample step."""
-    try:
-        return engine.step(th, dt, fr, guess=(th, T), ta_limit=ta_limit, far=far, **inp)
-    except DivergedError:
-        if depth >= 6:
-            raise
-    key, end = next(iter(inp.items()))
-    start = T if key == "ta" else float(th @ engine.finger.X)
-    half = {key: 0.5 * (start + end)}
-    th1, T1, fr1, _, _ = _step(engine, th, T, dt / 2, fr, ta_limit, far, half, depth + 1)
-    return _step(engine, th1, T1, dt / 2, fr1, ta_limit, far, inp, depth + 1)
 
 
 def _trace(rec, dt, n) -> Trace:

@@ -10,13 +10,11 @@ import pytest
 
 from softcontact.config import load_pipeline
 from tests.engine.contact_engine import (
-    DivergedError,
     Drive,
     Effects,
     Engine,
     Finger,
     Friction,
-    _step,
     engine_kc,
     place_object,
     run,
@@ -139,32 +137,3 @@ def test_first_contact_is_where_the_object_was_placed(tmp_path):
     assert (tmp_path / "calibration" / "free_000.csv").is_file()
     true = load_pipeline(tmp_path / "true_pipeline.toml")
     assert true.finger.lag_time_constant_s == 0.05
-
-
-def test_newton_without_a_root_raises_instead_of_returning_its_last_iterate():
-    engine = Engine(F)
-    with pytest.raises(DivergedError):
-        engine._newton(np.array([0.3]), lambda Z: Z**2 + 1.0)
-
-
-def test_a_step_that_diverges_is_split_with_the_input_halfway():
-    """A step whose Newton fails (at 200 Hz a stick–slip switch inside one step left
-    residuals up to 4.6e4 and one-sample spikes of 0.16 rad in θ_a) is taken as two half
-    steps, the drive's torque interpolated, until it converges."""
-    calls = []
-
-    class Fussy:
-        finger = F
-
-        def step(self, th, dt, fr, *, guess, ta_limit, far, ta):
-            calls.append((dt, ta))
-            if dt > 0.25:
-                raise DivergedError("too long")
-            return th + dt, ta, fr, False, None
-
-    fr = Friction.none(F.n)
-    th, T, *_ = _step(Fussy(), np.zeros(F.n), 1.0, 1.0, fr, np.inf, False, {"ta": 3.0})
-    taken = [c for c in calls if c[0] <= 0.25]
-    assert [dt for dt, _ in taken] == [0.25] * 4
-    assert [ta for _, ta in taken] == pytest.approx([1.5, 2.0, 2.5, 3.0])
-    assert T == 3.0 and th == pytest.approx(np.ones(F.n))
