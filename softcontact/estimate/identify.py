@@ -40,6 +40,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from softcontact.errors import InputError, UsageError
+from softcontact.estimate.creep import creep_determined, creep_lag
 from softcontact.signal.actuation import lowpass, motion_direction, torque_gain_nmm_per_a
 
 if TYPE_CHECKING:
@@ -88,6 +89,9 @@ CREEP_BAND = (0.002,)
 #: angle times this margin, for this many lags — are left out at each τ tried.
 OPENING_STOP_MARGIN = 1.2
 OPENING_STOP_LAGS = 3.0
+#: A hold's creep shorter than this many of ingest's smoothing times 1/(2π·f_c) is the
+#: filter's rounding of the ramp's end, not a lag (:func:`_creep_tau`).
+CREEP_SMOOTHING_LAGS = 2.0
 #: Separation (in standard deviations) that makes a quantity "determined".
 SEPARATION_Z = 3.0
 #: A per-joint fit's τ this many SDs above zero shows a lag, where the common scale's τ
@@ -240,6 +244,7 @@ class FitLog:
     direction : motion sign used for friction (+1, −1, 0).
     use : samples that enter the residual.
     segments : the phases.
+    smoothing_s : the time scale (s) over which ingest's low-pass rounds θ_a, 1/(2π·f_c).
     """
 
     name: str
@@ -250,6 +255,7 @@ class FitLog:
     direction: NDArray[np.int8]
     use: NDArray[np.bool_]
     segments: LogSegments
+    smoothing_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -345,8 +351,11 @@ class ModelFit:
     #: weighed in whether τ is determined.
     tau_choice_sd_s: float = 0.0
     #: τ fixed at the per-joint fit's because the common scale's is confounded and the
-    #: per-joint fit shows a lag (:func:`_lag_of_joints`): determined whatever its SD.
+    #: per-joint fit shows a lag (:func:`_lag_of_joints`), or at the holds' creep
+    #: (:func:`_with_creep_lag`): determined whatever its SD.
     tau_evidenced: bool = False
+    #: Where a τ fixed at another estimate's came from, for the report ('' for the fit's).
+    tau_source: str = ""
 
     def params(self, spec: FreeFingerSpec) -> Params:
         """The fit's parameters in physical units."""
@@ -479,7 +488,8 @@ def prepare_log(name: str, df: pd.DataFrame, cfg: PipelineConfig) -> FitLog:
     # 0 and above the rest velocity as ±i_f; samples between are left out.
     creeping = (np.abs(vel) > CREEP_BAND[0]) & (np.abs(vel) < ing.rest_velocity_rad_s)
     use &= ~(creeping & (seg.phase != PHASE_REST))
-    return FitLog(name, dt, np.interp(grid, t, cur), theta, vel, d, use, seg)
+    smoothing = 1.0 / (2.0 * math.pi * ing.filter_cutoff_hz)
+    return FitLog(name, dt, np.interp(grid, t, cur), theta, vel, d, use, seg, smoothing)
 
 
 # --------------------------------------------------------------------------------------
@@ -841,7 +851,12 @@ def choose_model(
 
 
 def _bin_compliance(tl: FloatArray, th: FloatArray) -> list[tuple[float, float, float]]:
-    """(torque at the bin start, dθ/dT, its SE) in bins of :data:`CONTACT_BIN_NMM`."""
+    """(torque at the bin start, dθ/dT, its SE) in bins of :data:`CONTACT_BIN_NMM`.
+
+    T on θ, inverted: θ (the encoder) has next to no noise and T the current's, so θ on T
+    would be diluted by the samples of a hold, where T stays put in its noise while θ
+    creeps to S(T) (a lagged finger's hold read as a compliance falling ×0.04).
+    """
     out = []
     if tl.size < 16:
         return out
@@ -852,11 +867,14 @@ def _bin_compliance(tl: FloatArray, th: FloatArray) -> list[tuple[float, float, 
         x, y = tl[sel], th[sel]
         if x.size < 12 or np.ptp(x) < 0.5 * CONTACT_BIN_NMM:
             continue
-        A = np.column_stack([x - x.mean(), np.ones(x.size)])
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-        r = y - A @ coef
-        se = math.sqrt(float(r @ r) / max(x.size - 2, 1) / float(A[:, 0] @ A[:, 0]))
-        out.append((float(edges[b - 1]), float(coef[0]), se * math.sqrt(x.size / 10.0)))
+        A = np.column_stack([y - y.mean(), np.ones(y.size)])
+        coef, *_ = np.linalg.lstsq(A, x, rcond=None)
+        if not coef[0] > 0:
+            continue
+        r = x - A @ coef
+        se_k = math.sqrt(float(r @ r) / max(x.size - 2, 1) / float(A[:, 0] @ A[:, 0]))
+        c = 1.0 / float(coef[0])
+        out.append((float(edges[b - 1]), c, c * c * se_k * math.sqrt(x.size / 10.0)))
     return out
 
 
@@ -1041,7 +1059,7 @@ def assemble(
             if any(lay.friction_per_log)
             else ()
         ),
-        tau_s=_value(p.tau, tau_sd, spec.tau_s, ok=tau_ok),
+        tau_s=_value(p.tau, tau_sd, spec.tau_s, ok=tau_ok, note=fit.tau_source),
         stiffness=stiff,
         preload=pre,
         mode=lay.mode,
@@ -1168,6 +1186,49 @@ def _with_lag_of(
     return replace(refit, tau_sd_s=lag.sd("tau_s", spec), tau_choice_sd_s=choice), masked
 
 
+def _creep_tau(logs: list[FitLog]) -> tuple[float, float] | None:
+    """τ and its SD from the holds' creep (:mod:`softcontact.estimate.creep`) of the logs
+    whose creep determines it: their inverse-variance mean, with the larger of its SD and
+    the standard error of their scatter; None where no log's does. Creeps no longer than
+    :data:`CREEP_SMOOTHING_LAGS` × ingest's smoothing time are the filter's rounding of
+    the ramp's end, not a lag (an undamped finger's came out at the 5 ms grid step)."""
+    fits = []
+    for log in logs:
+        t = np.arange(log.theta_a_rad.size) * log.dt_s
+        top = int(np.argmax(log.theta_a_rad))
+        c = creep_lag(t, log.theta_a_rad, log.velocity_rad_s, log.direction, top)
+        if creep_determined(c) and c.tau_s > CREEP_SMOOTHING_LAGS * log.smoothing_s:
+            fits.append(c)
+    if not fits:
+        return None
+    x = np.array([c.tau_s for c in fits])
+    w = 1.0 / np.array([c.sd_s for c in fits]) ** 2
+    sd = 1.0 / math.sqrt(float(w.sum()))
+    if x.size > 1:
+        sd = max(sd, float(np.std(x, ddof=1)) / math.sqrt(x.size))
+    return float(w @ x / w.sum()), sd
+
+
+def _with_creep_lag(
+    fit: ModelFit,
+    creep: tuple[float, float],
+    raw: list[FitLog],
+    spec: FreeFingerSpec,
+    f_scale: float,
+) -> tuple[ModelFit, list[FitLog]]:
+    """``fit`` with τ fixed at the holds' creep (:func:`_creep_tau`), its other parameters
+    fitted again at that τ. The creep is seen by the encoder alone and shaped by τ alone,
+    where the whole-path fit's τ trades with the breakaways' scatter and the current noise
+    (the engine's all-effects finger: 67 ± 11 ms per joint, 80.0 ± 4.0 from its creep, for
+    a true 80)."""
+    tau, sd = creep
+    masked = [_without_stop_return(log, spec, tau) for log in raw]
+    fixed = replace(fit.layout, tau_free=False, tau_fixed=tau)
+    refit = _refit(fit, fixed, masked, spec, f_scale)
+    source = "from the hold's creep"
+    return replace(refit, tau_sd_s=sd, tau_evidenced=True, tau_source=source), masked
+
+
 def _robust_scale(fit: ModelFit, logs: list[FitLog], spec: FreeFingerSpec) -> float:
     r = _residuals(fit.x, fit.layout, logs, spec)
     return max(3.0 * 1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
@@ -1225,6 +1286,10 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
             chosen = replace(chosen, tau_evidenced=use == "evidenced")
     else:
         chosen = common
+    creep = _creep_tau(raw)
+    if creep is not None:
+        chosen, logs = _with_creep_lag(chosen, creep, raw, spec, f_scale)
+        per_joint = None
     notes = [] if opening else ["opening friction: no log opens the finger; left at nominal"]
     lag_note = _lag_undetermined(chosen, per_joint, spec)
     if lag_note:
