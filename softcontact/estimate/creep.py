@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from softcontact.estimate.fitting import autocorrelation_inflation
 
-__all__ = ["CreepFit", "creep_determined", "creep_lag"]
+__all__ = ["CreepFit", "creep_lag"]
 
 FloatArray = NDArray[np.float64]
 
@@ -51,11 +51,8 @@ HOLD_LAGS = 2.0
 #: A τ within this many sample steps is the corner of a finger that stops dead (a servo's
 #: hold, an undamped finger), which the fit rounds to its shortest τ.
 CORNER_STEPS = 1.5
-#: τ known to max(this, :data:`TAU_REL_SD_MAX` of itself) at 1σ counts as determined (the
-#: whole-path fit's rule); a model floor of :data:`TAU_MODEL_REL_SD` of τ is added to the
-#: fit's own SD (a real finger's joints do not relax quite alike).
-TAU_SD_MAX_S = 0.01
-TAU_REL_SD_MAX = 0.25
+#: A model floor of this fraction of τ is added to the fit's own SD (a real finger's joints
+#: do not relax quite alike).
 TAU_MODEL_REL_SD = 0.05
 
 
@@ -92,12 +89,16 @@ def _design(s: FloatArray, tau: float) -> FloatArray:
     return np.column_stack([np.ones_like(s), np.where(s <= 0, s, post)])
 
 
-def _rss(s: FloatArray, y: FloatArray, tau: float) -> tuple[float, FloatArray]:
-    """RSS and (θ_e, v) of the ramp-and-creep model at τ, by linear least squares."""
+def _fit(s: FloatArray, y: FloatArray, tau: float) -> tuple[float, FloatArray, FloatArray]:
+    """RSS, (θ_e, v) and residuals of the ramp-and-creep model at τ (linear least squares)."""
     a = _design(s, tau)
     coef, *_ = np.linalg.lstsq(a, y, rcond=None)
     r = y - a @ coef
-    return float(r @ r), coef
+    return float(r @ r), coef, r
+
+
+def _rss(s: FloatArray, y: FloatArray, tau: float) -> float:
+    return _fit(s, y, tau)[0]
 
 
 def _golden(f, a: float, b: float, iters: int = 40) -> float:
@@ -116,11 +117,11 @@ def _best_tau(s: FloatArray, y: FloatArray, step: float) -> tuple[float, float]:
     """(τ, RSS) of least RSS at this ramp end: a log grid, then golden section within the
     bracket of its best point."""
     grid = np.geomspace(step, TAU_MAX_S, 40)
-    rss = [_rss(s, y, g)[0] for g in grid]
+    rss = [_rss(s, y, g) for g in grid]
     j = int(np.argmin(rss))
     a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
-    tau = _golden(lambda x: _rss(s, y, x)[0], float(a), float(b))
-    return tau, _rss(s, y, tau)[0]
+    tau = _golden(lambda x: _rss(s, y, x), float(a), float(b))
+    return tau, _rss(s, y, tau)
 
 
 def _forward_end(direction: NDArray, i_top: int) -> int:
@@ -171,23 +172,15 @@ def creep_lag(
     near = range(max(best[1] - stride, lo_e), min(best[1] + stride, hi_e) + 1)
     rss, k, j0, tau = _best_end(t, theta, i1, near, step)
     s, y = t[j0:i1] - t[k], theta[j0:i1]
-    _, (_, v) = _rss(s, y, tau)
+    _, (_, v), resid = _fit(s, y, tau)
     if not (v > 0 and float(s[-1]) >= HOLD_LAGS * tau and tau > CORNER_STEPS * step):
         return None
     h = 1e-3 * tau
-    curv = (_rss(s, y, tau + h)[0] - 2.0 * rss + _rss(s, y, tau - h)[0]) / (h * h)
+    curv = (_rss(s, y, tau + h) - 2.0 * rss + _rss(s, y, tau - h)) / (h * h)
     if not curv > 0:
         return None
-    a = _design(s, tau)
-    resid = y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
     var = 2.0 * rss / max(s.size - 3, 1) / curv * autocorrelation_inflation(resid) ** 2
     if not math.sqrt(var) * SIGNIFICANCE_Z < tau:
         return None
     sd = math.hypot(math.sqrt(var), TAU_MODEL_REL_SD * tau)
     return CreepFit(tau, sd, k, float(v), s.size)
-
-
-def creep_determined(fit: CreepFit | None) -> bool:
-    """A creep's τ counts when known to max(:data:`TAU_SD_MAX_S`, :data:`TAU_REL_SD_MAX`
-    of itself) at 1σ."""
-    return fit is not None and fit.sd_s <= max(TAU_SD_MAX_S, TAU_REL_SD_MAX * fit.tau_s)

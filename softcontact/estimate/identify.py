@@ -40,7 +40,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from softcontact.errors import InputError, UsageError
-from softcontact.estimate.creep import creep_determined, creep_lag
+from softcontact.estimate.creep import creep_lag
 from softcontact.signal.actuation import lowpass, motion_direction, torque_gain_nmm_per_a
 
 if TYPE_CHECKING:
@@ -94,6 +94,9 @@ OPENING_STOP_LAGS = 3.0
 CREEP_SMOOTHING_LAGS = 2.0
 #: Separation (in standard deviations) that makes a quantity "determined".
 SEPARATION_Z = 3.0
+#: τ counts as determined when known to max(this, :data:`TAU_REL_SD_MAX` of itself) at 1σ.
+TAU_SD_MAX_S = 0.01
+TAU_REL_SD_MAX = 0.25
 #: A per-joint fit's τ this many SDs above zero shows a lag, where the common scale's τ
 #: is confounded with the breakaways' spread (:func:`_lag_of_joints`).
 LAG_EVIDENCE_Z = 2.0
@@ -1031,7 +1034,12 @@ def _tau_determined(fit: ModelFit, spec: FreeFingerSpec) -> bool:
         return False
     tau = fit.params(spec).tau
     sd = fit.sd("tau_s", spec) if fit.layout.tau_free else float(fit.tau_sd_s or 0.0)
-    return bool(np.isfinite(sd) and sd <= max(0.01, 0.25 * tau))
+    return _tau_known(tau, sd)
+
+
+def _tau_known(tau: float, sd: float) -> bool:
+    """A τ known to max(:data:`TAU_SD_MAX_S`, :data:`TAU_REL_SD_MAX` of itself) at 1σ."""
+    return bool(np.isfinite(sd) and sd <= max(TAU_SD_MAX_S, TAU_REL_SD_MAX * tau))
 
 
 def assemble(
@@ -1197,7 +1205,7 @@ def _creep_tau(logs: list[FitLog]) -> tuple[float, float] | None:
         t = np.arange(log.theta_a_rad.size) * log.dt_s
         top = int(np.argmax(log.theta_a_rad))
         c = creep_lag(t, log.theta_a_rad, log.velocity_rad_s, log.direction, top)
-        if creep_determined(c) and c.tau_s > CREEP_SMOOTHING_LAGS * log.smoothing_s:
+        if c and _tau_known(c.tau_s, c.sd_s) and c.tau_s > CREEP_SMOOTHING_LAGS * log.smoothing_s:
             fits.append(c)
     if not fits:
         return None

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softcontact.estimate.creep import CreepFit, creep_determined, creep_lag
+from softcontact.estimate.creep import CreepFit, creep_lag
 
 V = 0.75  # θ_a speed at the top of a current ramp (rad/s)
 T_END = 6.0  # the ramp's end (s)
@@ -49,7 +49,7 @@ def _log(tau: float, fs: float = 200.0, t_open: float = 6.5, counts: float = 1e-
 @pytest.mark.parametrize("fs", [200.0, 1000.0])
 def test_the_creep_gives_the_lag_of_the_closed_form(tau, fs):
     fit = creep_lag(*_log(tau, fs))
-    assert isinstance(fit, CreepFit) and creep_determined(fit)
+    assert isinstance(fit, CreepFit) and fit.sd_s <= 0.25 * tau
     assert fit.tau_s == pytest.approx(tau, rel=0.01)
     assert abs(fit.tau_s - tau) <= fit.sd_s
     assert fit.speed_rad_s == pytest.approx(V, rel=0.01)
