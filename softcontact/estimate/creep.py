@@ -85,7 +85,7 @@ def _ramp_end_guess(t: FloatArray, velocity: FloatArray, i1: int) -> int | None:
 
 def _design(s: FloatArray, tau: float) -> FloatArray:
     """The model's columns for (θ_e, v) at times s = t − t_e."""
-    post = tau * -np.expm1(-np.maximum(s, 0.0) / tau) if tau > 0 else np.zeros_like(s)
+    post = tau * -np.expm1(-np.maximum(s, 0.0) / tau)
     return np.column_stack([np.ones_like(s), np.where(s <= 0, s, post)])
 
 

@@ -1013,7 +1013,7 @@ def _lag_undetermined(chosen: ModelFit, per_joint: ModelFit | None, spec: FreeFi
     where the per-joint fit shows no lag."""
     p = chosen.params(spec)
     if not _tau_determined(chosen, spec):
-        sd = chosen.sd("tau_s", spec) if chosen.layout.tau_free else chosen.tau_sd_s
+        sd = chosen.sd("tau_s", spec) if chosen.layout.tau_free else (chosen.tau_sd_s or math.nan)
         return (
             f"lag τ: not determined (fit {p.tau:.3f} ± {sd:.3f} s; the logs need a hold, an "
             "opening or a change of speed); left at nominal"
