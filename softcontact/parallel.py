@@ -4,7 +4,10 @@ Dask cluster.
 A stage describes its work as one picklable task per log and one module-level function that
 does a task (reads the log, computes, writes that log's partition into the stage's staging
 folder) and returns a small result. :func:`run_each` runs that same function everywhere and
-yields the results in task order, so the output does not depend on where it ran.
+yields the results in task order, so the output does not depend on where it ran. A stage
+with more than one round of tasks (estimate: its logs, then the run's second
+classification) runs them on one :class:`Runner`, whose workers keep what they built in the
+first round.
 
 A task whose function raises, or whose worker process dies (a crash, the OOM killer), does
 not stop the run: its result is ``crashed(task, reason)``, the stage's one-line failure for
@@ -29,7 +32,7 @@ from softcontact.errors import UsageError
 if TYPE_CHECKING:
     from concurrent.futures import Future, ProcessPoolExecutor
 
-__all__ = ["SERIAL", "Workers", "default_workers", "run_each"]
+__all__ = ["SERIAL", "Runner", "Workers", "default_workers", "run_each"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -77,19 +80,116 @@ def run_each(
     workers: Workers,
     crashed: Callable[[T, str], R],
 ) -> Iterator[R]:
-    """``fn(task)`` for every task, yielded in task order (see the module docstring).
+    """``fn(task)`` for every task, yielded in task order (see the module docstring), on
+    workers started for these tasks alone (:class:`Runner` keeps them for more).
 
     Use it closed (``contextlib.closing``): closing stops the workers.
     """
-    if not tasks:
-        return
-    if workers.dask:
-        yield from _dask(fn, tasks, workers, crashed)
-    elif workers.n == 1 or len(tasks) == 1:
-        for task in tasks:
-            yield _guarded(fn, task, crashed)
-    else:
-        yield from _pool(fn, tasks, min(workers.n, len(tasks)), crashed)
+    with Runner(workers) as runner:
+        yield from runner.each(fn, tasks, crashed)
+
+
+class Runner:
+    """Where a stage's tasks run, kept open across its rounds of tasks: a local pool's
+    worker processes, and what each has built for its logs (the estimator's model tables),
+    serve every round, and a Dask client stays connected. A context manager; leaving it
+    stops the workers."""
+
+    def __init__(self, workers: Workers) -> None:
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+        self._size = 0
+        self._dask_stack: contextlib.ExitStack | None = None
+        self._client: Any = None
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the pool's workers (waiting for none: no task is left) and leave Dask."""
+        self._drop_pool()
+        if self._dask_stack is not None:
+            self._dask_stack.close()
+            self._dask_stack = self._client = None
+
+    def each(
+        self, fn: Callable[[T], R], tasks: Sequence[T], crashed: Callable[[T, str], R]
+    ) -> Iterator[R]:
+        """``fn(task)`` for every task, yielded in task order; a task that raises, or whose
+        worker dies, yields ``crashed(task, reason)``. Closed before its end, it stops the
+        pool's workers (a next round starts new ones)."""
+        if not tasks:
+            return
+        if self.workers.dask:
+            yield from _dask(self._dask_client(), fn, tasks, crashed)
+        elif self.workers.n == 1 or (len(tasks) == 1 and self._pool is None):
+            for task in tasks:
+                yield _guarded(fn, task, crashed)
+        else:
+            yield from self._pooled(fn, tasks, crashed)
+
+    def _live_pool(self, n: int) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool, self._size = _new_pool(n), n
+        return self._pool
+
+    def _drop_pool(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def _pooled(
+        self, fn: Callable[[T], R], tasks: Sequence[T], crashed: Callable[[T, str], R]
+    ) -> Iterator[R]:
+        from concurrent.futures.process import BrokenProcessPool
+
+        n = self._size if self._pool is not None else min(self.workers.n, len(tasks))
+        pending = deque(range(len(tasks)))
+        window: deque[tuple[int, Future]] = deque()
+        try:
+            while pending or window:
+                pool = self._live_pool(n)
+                try:
+                    while pending and len(window) < 2 * n:
+                        window.append((pending[0], _submit(pool, fn, tasks[pending[0]])))
+                        pending.popleft()
+                except BrokenProcessPool:  # it broke since the last result: the window shows why
+                    if not window:
+                        self._drop_pool()
+                        yield _alone(fn, tasks[pending.popleft()], crashed)
+                        continue
+                i, fut = window.popleft()
+                outcome = _outcome(fut, tasks[i], crashed)
+                if outcome is not _BROKEN:
+                    yield outcome
+                    continue
+                # The pool died: the tasks in flight are retried alone, so that only the log
+                # that kills its worker fails.
+                in_flight = [(i, fut), *window]
+                window.clear()
+                self._drop_pool()
+                for j, f in in_flight:
+                    got = _outcome(f, tasks[j], crashed)
+                    yield _alone(fn, tasks[j], crashed) if got is _BROKEN else got
+        except BaseException:  # an interrupt, or the consumer closing the generator
+            if self._pool is not None:
+                _stop(self._pool)
+                self._pool = None
+            raise
+
+    def _dask_client(self) -> Any:
+        if self._client is None:
+            self._dask_stack = contextlib.ExitStack()
+            try:
+                self._client = _dask_connect(self._dask_stack, self.workers)
+            except BaseException:
+                self._dask_stack.close()
+                self._dask_stack = None
+                raise
+        return self._client
 
 
 def _reason(exc: BaseException) -> str:
@@ -128,46 +228,6 @@ def _new_pool(n: int) -> ProcessPoolExecutor:
     # The server imports the heavy modules once; each worker is a cheap fork of it.
     ctx.set_forkserver_preload(["softcontact.ingest.commands", "softcontact.estimate.commands"])
     return ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
-
-
-def _pool(
-    fn: Callable[[T], R], tasks: Sequence[T], n: int, crashed: Callable[[T, str], R]
-) -> Iterator[R]:
-    from concurrent.futures.process import BrokenProcessPool
-
-    pending = deque(range(len(tasks)))
-    window: deque[tuple[int, Future]] = deque()
-    pool = _new_pool(n)
-    try:
-        while pending or window:
-            try:
-                while pending and len(window) < 2 * n:
-                    window.append((pending[0], _submit(pool, fn, tasks[pending[0]])))
-                    pending.popleft()
-            except BrokenProcessPool:  # it broke since the last result: the window shows why
-                if not window:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    yield _alone(fn, tasks[pending.popleft()], crashed)
-                    pool = _new_pool(n)
-                    continue
-            i, fut = window.popleft()
-            outcome = _outcome(fut, tasks[i], crashed)
-            if outcome is not _BROKEN:
-                yield outcome
-                continue
-            # The pool died: the tasks in flight are retried alone, so that only the log
-            # that kills its worker fails.
-            in_flight = [(i, fut), *window]
-            window.clear()
-            pool.shutdown(wait=True, cancel_futures=True)
-            for j, f in in_flight:
-                got = _outcome(f, tasks[j], crashed)
-                yield _alone(fn, tasks[j], crashed) if got is _BROKEN else got
-            pool = _new_pool(n)
-    except BaseException:  # an interrupt, or the consumer closing the generator
-        _stop(pool)
-        raise
-    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _submit(pool: ProcessPoolExecutor, fn: Callable[[T], R], task: T) -> Future:
@@ -232,41 +292,44 @@ def _alone(fn: Callable[[T], R], task: T, crashed: Callable[[T, str], R]) -> R:
     return got
 
 
-def _dask(
-    fn: Callable[[T], R], tasks: Sequence[T], workers: Workers, crashed: Callable[[T, str], R]
-) -> Iterator[R]:
+def _dask_connect(stack: contextlib.ExitStack, workers: Workers) -> Any:
+    """A Dask client on ``stack``: of a LocalCluster started there (``--dask local``), or
+    connected to the scheduler at ``workers.dask``."""
     try:
         from distributed import Client, LocalCluster
     except ImportError:
         raise UsageError(_DASK_HINT) from None
-    with contextlib.ExitStack() as stack:
-        if workers.dask == DASK_LOCAL:
-            import logging
+    if workers.dask == DASK_LOCAL:
+        import logging
 
-            cluster = stack.enter_context(
-                LocalCluster(
-                    n_workers=workers.n,
-                    threads_per_worker=1,
-                    processes=True,
-                    host="127.0.0.1",
-                    dashboard_address=":0",
-                    silence_logs=logging.ERROR,
-                )
+        cluster = stack.enter_context(
+            LocalCluster(
+                n_workers=workers.n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=":0",
+                silence_logs=logging.ERROR,
             )
-            client = stack.enter_context(Client(cluster))
-        else:
+        )
+        return stack.enter_context(Client(cluster))
+    try:
+        return stack.enter_context(Client(workers.dask, timeout="10s"))
+    except (OSError, TimeoutError) as exc:
+        raise UsageError(
+            f"--dask {workers.dask}: cannot reach the scheduler ({_reason(exc)})"
+        ) from None
+
+
+def _dask(
+    client: Any, fn: Callable[[T], R], tasks: Sequence[T], crashed: Callable[[T, str], R]
+) -> Iterator[R]:
+    futures = client.map(fn, list(tasks), pure=False)
+    try:
+        for task, fut in zip(tasks, futures, strict=True):
             try:
-                client = stack.enter_context(Client(workers.dask, timeout="10s"))
-            except (OSError, TimeoutError) as exc:
-                raise UsageError(
-                    f"--dask {workers.dask}: cannot reach the scheduler ({_reason(exc)})"
-                ) from None
-        futures = client.map(fn, list(tasks), pure=False)
-        try:
-            for task, fut in zip(tasks, futures, strict=True):
-                try:
-                    yield fut.result()
-                except Exception as exc:  # the task raised, or killed its workers
-                    yield crashed(task, f"failed in the worker ({_reason(exc)})")
-        finally:
-            client.cancel(futures)
+                yield fut.result()
+            except Exception as exc:  # the task raised, or killed its workers
+                yield crashed(task, f"failed in the worker ({_reason(exc)})")
+    finally:
+        client.cancel(futures)

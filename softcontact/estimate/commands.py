@@ -60,7 +60,7 @@ from softcontact.io.stagefolder import (
     staged,
     write_manifest,
 )
-from softcontact.parallel import SERIAL, Workers, run_each
+from softcontact.parallel import SERIAL, Runner, Workers
 from softcontact.progress import NULL, Progress
 from softcontact.results import CommandResult, warn_stderr
 from softcontact.schema import CONTACTS, SAMPLES, TRACES
@@ -405,14 +405,15 @@ def _estimate_all(
     rows: list[dict[str, Any]] = []
     bases: list[ClassifyBasis | None] = []
     compute = 0.0
-    with contextlib.closing(run_each(estimate_log, tasks, workers, _estimate_crashed)) as done:
-        for res in progress.track(done, total=len(tasks), description="estimate"):
-            rows.extend(res.rows)
-            bases.extend(res.bases)
-            compute += res.compute_s
-    c0 = time.perf_counter()
-    recs = {(r["log_id"], r["finger"]): r for r in logs}
-    pooling = pool_run(rows, bases, cfg, recs)
+    with Runner(workers) as runner:
+        with contextlib.closing(runner.each(estimate_log, tasks, _estimate_crashed)) as done:
+            for res in progress.track(done, total=len(tasks), description="estimate"):
+                rows.extend(res.rows)
+                bases.extend(res.bases)
+                compute += res.compute_s
+        c0 = time.perf_counter()
+        recs = {(r["log_id"], r["finger"]): r for r in logs}
+        pooling = pool_run(rows, bases, cfg, recs, runner=runner)
     return rows, compute + time.perf_counter() - c0, pooling
 
 
@@ -474,6 +475,7 @@ def pool_run(
     cfg: PipelineConfig,
     recs: dict[tuple[str, str], dict[str, Any]] | None = None,
     context: Callable[[str], EstimatorContext] | None = None,
+    runner: Runner | None = None,
 ) -> RunPooling:
     """Learn what the classified contacts among ``rows`` share and classify each of them
     again under it, updating ``rows`` and ``bases`` (aligned with them: each row's
@@ -482,7 +484,8 @@ def pool_run(
     (``friction_prior_from_run``, §9.3), the prior from the evidence of the first
     classification. ``recs``: the LOGS records by (log_id, finger), for the note of a partly
     readable log; ``context``: the estimator context a finger's rows were estimated with
-    (default: its own model's)."""
+    (default: its own model's); ``runner``: where the second classifications run, in
+    batches (default: here, one by one; not with ``context``)."""
     e = cfg.estimate
     gains, pooled_gain = _pool_gains(rows, bases) if e.gain_from_run else ({}, {})
     pooled = [
@@ -497,7 +500,11 @@ def pool_run(
             e.friction_prior_pseudocount,
         )
     prior = None if fit is None else fit.weights
-    for i in sorted(set(pooled_gain) | (set(pooled) if fit is not None else set())):
+    again = sorted(set(pooled_gain) | (set(pooled) if fit is not None else set()))
+    if runner is not None and context is None:
+        _reclassify_batches(rows, bases, again, cfg, recs, runner, prior, pooled_gain)
+        return RunPooling(fit, gains)
+    for i in again:
         _reclassify_row(
             rows, bases, i, cfg, recs, context, friction_prior=prior, gain=pooled_gain.get(i)
         )
@@ -525,6 +532,82 @@ def _pool_gains(
     return fits, pooled
 
 
+@dataclass(frozen=True)
+class ReclassifyTask:
+    """Rows of a run to classify again, each under its finger's model: per row its index,
+    finger, the estimate's columns, its basis and the pooled gain (None: its own), all under
+    the run's friction prior ``prior`` (None: the pipeline's)."""
+
+    cfg: PipelineConfig
+    prior: tuple[float, ...] | None
+    items: list[tuple[int, str, dict[str, Any], ClassifyBasis | None, tuple[float, float] | None]]
+
+
+#: Rows per task of the second classification: a few tens of milliseconds of work each,
+#: so that the pool's round trips cost little and its workers share the rows evenly.
+_RECLASSIFY_BATCH = 48
+
+
+def reclassify_rows(task: ReclassifyTask) -> list[tuple[int, dict[str, Any], ClassifyBasis]]:
+    """The unit of work of the second classification (:func:`pool_run`): each row's index,
+    its estimate's new columns and its new basis."""
+    out = []
+    for i, finger, columns, basis, gain in task.items:
+        est = FingerEstimate(**columns, basis=basis)
+        reclassify(
+            est, _context(_finger_config(task.cfg, finger)), friction_prior=task.prior, gain=gain
+        )
+        out.append((i, est.row(), est.basis))
+    return out
+
+
+def _reclassify_batches(
+    rows: list[dict[str, Any]],
+    bases: list[ClassifyBasis | None],
+    again: list[int],
+    cfg: PipelineConfig,
+    recs: dict[tuple[str, str], dict[str, Any]] | None,
+    runner: Runner,
+    prior: tuple[float, ...] | None,
+    pooled_gain: dict[int, tuple[float, float]],
+) -> None:
+    """:func:`pool_run`'s second classification of rows ``again`` on ``runner``'s workers,
+    in batches; a batch whose worker fails is classified here."""
+
+    def item(i: int) -> tuple:
+        columns = {k: rows[i][k] for k in _ESTIMATE_COLUMNS}
+        return i, rows[i]["finger"], columns, bases[i], pooled_gain.get(i)
+
+    tasks = [
+        ReclassifyTask(cfg, prior, [item(i) for i in again[k : k + _RECLASSIFY_BATCH]])
+        for k in range(0, len(again), _RECLASSIFY_BATCH)
+    ]
+    with contextlib.closing(
+        runner.each(reclassify_rows, tasks, lambda task, _reason: reclassify_rows(task))
+    ) as done:
+        for batch in done:
+            for i, columns, basis in batch:
+                _apply_reclassified(rows, bases, i, columns, basis, recs)
+
+
+def _apply_reclassified(
+    rows: list[dict[str, Any]],
+    bases: list[ClassifyBasis | None],
+    i: int,
+    columns: dict[str, Any],
+    basis: ClassifyBasis | None,
+    recs: dict[tuple[str, str], dict[str, Any]] | None,
+) -> None:
+    """Row ``i`` and its basis replaced by its second classification, a partly readable
+    log's note kept."""
+    row = rows[i]
+    row.update(columns)
+    bases[i] = basis
+    rec = (recs or {}).get((row["log_id"], row["finger"]))
+    if rec is not None:
+        row["message"] = _with_partial_note(row["message"], rec)
+
+
 def _reclassify_row(
     rows: list[dict[str, Any]],
     bases: list[ClassifyBasis | None],
@@ -540,11 +623,7 @@ def _reclassify_row(
     est = FingerEstimate(**{k: row[k] for k in _ESTIMATE_COLUMNS}, basis=bases[i])
     ctx = context(row["finger"]) if context else _context(_finger_config(cfg, row["finger"]))
     reclassify(est, ctx, **how)
-    row.update(est.row())
-    bases[i] = est.basis
-    rec = (recs or {}).get((row["log_id"], row["finger"]))
-    if rec is not None:
-        row["message"] = _with_partial_note(row["message"], rec)
+    _apply_reclassified(rows, bases, i, est.row(), est.basis, recs)
 
 
 def learned_from(cfg: PipelineConfig, estimates: Path) -> tuple[PipelineConfig, dict[str, GainFit]]:
