@@ -360,7 +360,7 @@ class ModelFit:
     tau_choice_sd_s: float = 0.0
     #: τ fixed at the per-joint fit's because the common scale's is confounded and the
     #: per-joint fit shows a lag (:func:`_lag_of_joints`), or at the holds' creep
-    #: (:func:`_with_creep_lag`): determined whatever its SD.
+    #: (:func:`_fit_at_creep`): determined whatever its SD.
     tau_evidenced: bool = False
     #: Where a τ fixed at another estimate's came from, for the report ('' for the fit's).
     tau_source: str = ""
@@ -1222,26 +1222,6 @@ def _creep_tau(logs: list[FitLog]) -> tuple[float, float] | None:
     return float(w @ x / w.sum()), sd
 
 
-def _with_creep_lag(
-    fit: ModelFit,
-    creep: tuple[float, float],
-    raw: list[FitLog],
-    spec: FreeFingerSpec,
-    f_scale: float,
-) -> tuple[ModelFit, list[FitLog]]:
-    """``fit`` with τ fixed at the holds' creep (:func:`_creep_tau`), its other parameters
-    fitted again at that τ. The creep is seen by the encoder alone and shaped by τ alone,
-    where the whole-path fit's τ trades with the breakaways' scatter and the current noise
-    (the engine's all-effects finger: 67 ± 11 ms per joint, 80.0 ± 4.0 from its creep, for
-    a true 80)."""
-    tau, sd = creep
-    masked = [_without_stop_return(log, spec, tau) for log in raw]
-    fixed = replace(fit.layout, tau_free=False, tau_fixed=tau)
-    refit = _refit(fit, fixed, masked, spec, f_scale)
-    source = "from the hold's creep"
-    return replace(refit, tau_sd_s=sd, tau_evidenced=True, tau_source=source), masked
-
-
 def _robust_scale(fit: ModelFit, logs: list[FitLog], spec: FreeFingerSpec) -> float:
     r = _residuals(fit.x, fit.layout, logs, spec)
     return max(3.0 * 1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
@@ -1271,7 +1251,8 @@ def _without_stop_return(log: FitLog, spec: FreeFingerSpec, tau_s: float) -> Fit
 def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     """Fit the finger jointly to the logs (one finger, a current offset per log, the
     friction shared or one per log, :func:`_friction_per_log`) and say what the data could
-    not determine.
+    not determine. Where the holds' creep gives τ (:func:`_creep_tau`) every fit is made at
+    that τ; else τ is searched with the springs (:func:`_fit_with_tau`).
 
     Raises
     ------
@@ -1283,33 +1264,70 @@ def identify(logs: list[FitLog], spec: FreeFingerSpec) -> Identification:
     opening = any(log.segments.has_opening for log in logs)
     mode = "common" if spec.names else "none"
     lay = Layout(mode, len(logs), opening, False, 0.0, _friction_per_log(logs))
-    raw = logs
-    _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), raw, spec, 0.5)
-    f_scale = _robust_scale(best, logs, spec)
-    common = fit_model(replace(lay, tau_free=True), _free_tau(best, spec), logs, spec, f_scale)
-    per_joint = None
-    if spec.names:
-        joints = fit_joints(common, logs, spec, f_scale) if len(spec.names) > 1 else None
-        chosen = choose_model(common, joints, logs, spec, f_scale)
-        if joints is not None and chosen.layout.mode == "common":
-            per_joint, _ = _retune_tau(joints, raw, spec, f_scale)
-        chosen, logs = _retune_tau(chosen, raw, spec, f_scale)
-        if per_joint is not None and (use := _lag_of_joints(chosen, per_joint, spec)):
-            chosen, logs = _with_lag_of(chosen, per_joint, raw, spec, f_scale)
-            chosen = replace(chosen, tau_evidenced=use == "evidenced")
-    else:
-        chosen = common
-    creep = _creep_tau(raw)
+    creep = _creep_tau(logs)
     if creep is not None:
-        chosen, logs = _with_creep_lag(chosen, creep, raw, spec, f_scale)
-        per_joint = None
+        chosen, used, f_scale, per_joint = _fit_at_creep(lay, nominal, logs, spec, creep)
+    else:
+        chosen, used, f_scale, per_joint = _fit_with_tau(lay, nominal, logs, spec)
     notes = [] if opening else ["opening friction: no log opens the finger; left at nominal"]
     lag_note = _lag_undetermined(chosen, per_joint, spec)
     if lag_note:
         notes.append(lag_note)
         fixed = replace(chosen.layout, tau_free=False, tau_fixed=spec.tau_s)
-        chosen = _refit(chosen, fixed, logs, spec, f_scale)
-    check_free_path(logs, spec, chosen.params(spec))
-    ident = assemble(chosen, logs, spec, notes)
+        chosen = _refit(chosen, fixed, used, spec, f_scale)
+    check_free_path(used, spec, chosen.params(spec))
+    ident = assemble(chosen, used, spec, notes)
     _check_physical(ident)
     return ident
+
+
+def _fit_with_tau(
+    lay: Layout, nominal: Params, raw: list[FitLog], spec: FreeFingerSpec
+) -> tuple[ModelFit, list[FitLog], float, ModelFit | None]:
+    """The springs' model chosen with τ searched and fitted along (no creep gives it): the
+    chosen fit, the logs masked for its τ, the residual scale of the robust loss, and the
+    per-joint fit where the common scale was chosen over it (for
+    :func:`_lag_undetermined`)."""
+    _, best, logs = search_tau(lay, _pack(lay, nominal, spec, (1.0, 1.0)), raw, spec, 0.5)
+    f_scale = _robust_scale(best, logs, spec)
+    common = fit_model(replace(lay, tau_free=True), _free_tau(best, spec), logs, spec, f_scale)
+    if not spec.names:
+        return common, logs, f_scale, None
+    per_joint = None
+    joints = fit_joints(common, logs, spec, f_scale) if len(spec.names) > 1 else None
+    chosen = choose_model(common, joints, logs, spec, f_scale)
+    if joints is not None and chosen.layout.mode == "common":
+        per_joint, _ = _retune_tau(joints, raw, spec, f_scale)
+    chosen, logs = _retune_tau(chosen, raw, spec, f_scale)
+    if per_joint is not None and (use := _lag_of_joints(chosen, per_joint, spec)):
+        chosen, logs = _with_lag_of(chosen, per_joint, raw, spec, f_scale)
+        chosen = replace(chosen, tau_evidenced=use == "evidenced")
+    return chosen, logs, f_scale, per_joint
+
+
+def _fit_at_creep(
+    lay: Layout,
+    nominal: Params,
+    raw: list[FitLog],
+    spec: FreeFingerSpec,
+    creep: tuple[float, float],
+) -> tuple[ModelFit, list[FitLog], float, ModelFit | None]:
+    """The springs' model chosen with τ fixed at the holds' creep (:func:`_creep_tau`):
+    the common scale's fit, the per-joint one and the choice between them all at that τ,
+    which the creep shows by the encoder alone where the whole-path fit's τ trades with
+    the breakaways' scatter and the current noise (the engine's all-effects finger: 67 ± 11
+    ms per joint, 80.0 ± 4.0 from its creep, for a true 80; a spring model chosen at a wrong
+    τ is chosen for the rounding). As :func:`_fit_with_tau` returns (no per-joint fit:
+    the creep's τ is the lag's whichever spring model is chosen)."""
+    tau, sd = creep
+    logs = [_without_stop_return(log, spec, tau) for log in raw]
+    fixed = replace(lay, tau_free=False, tau_fixed=tau)
+    x0 = _pack(fixed, nominal, spec, (1.0, 1.0))
+    start = fit_model(fixed, x0, logs, spec, 0.5, with_cov=False, max_nfev=60)
+    f_scale = _robust_scale(start, logs, spec)
+    chosen = fit_model(fixed, start.x, logs, spec, f_scale)
+    if spec.names:
+        joints = fit_joints(chosen, logs, spec, f_scale) if len(spec.names) > 1 else None
+        chosen = choose_model(chosen, joints, logs, spec, f_scale)
+    chosen = replace(chosen, tau_sd_s=sd, tau_evidenced=True, tau_source="from the hold's creep")
+    return chosen, logs, f_scale, None

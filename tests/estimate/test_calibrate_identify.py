@@ -207,21 +207,27 @@ def test_a_finger_that_does_not_move_is_refused(tmp):
 
 def test_lag_of_fingers_whose_springs_scatter(tmp):
     """Six fingers whose springs and preloads are each drawn ±10 % around nominal, lag
-    80 ms, 5 mA: the breakaways are not separable, so one common scale is fitted. The lag
-    comes from the hold's creep, which neither the springs nor the current noise shape:
-    within 3 SD and 5 ms (measured: 79.9–80.0 ms). From the whole free path it was 75–95 ms
-    per joint; a common-scale fit left to find its own lag took the breakaways' scatter for
-    lag rounding: 0–144 ms."""
+    80 ms, 5 mA. The lag comes from the hold's creep, which neither the springs nor the
+    current noise shape: within 3 SD and 5 ms (measured: 79.9–80.0 ms). From the whole free
+    path it was 75–95 ms per joint; a common-scale fit left to find its own lag took the
+    breakaways' scatter for lag rounding: 0–144 ms. The springs are fitted at the creep's
+    τ: five fingers' breakaways are not separable there (one common scale), one finger's
+    are, and its joints come out within 3 SD of their truth (measured: within 0.4 SD).
+    Chosen with the whole path's τ, all six had been held to the common scale."""
     rng = np.random.default_rng(5)
+    modes = []
     for d in range(6):
         ks = {n: float(rng.uniform(0.9, 1.1)) for n in NAMES}
         ts = {n: float(rng.uniform(0.9, 1.1)) for n in NAMES}
         truth = Truth(tau=0.08, k_scale=ks, th0_scale=ts)
         ident = identify([_log(tmp, f"scatter{d}", truth, seed=d, noise_a=0.005)], SPEC)
-        assert ident.mode == "common", ident.mode
+        modes.append(ident.mode)
         tau = ident.tau_s
         assert tau.determined and tau.note == "from the hold's creep", tau
         assert abs(tau.value - 0.08) <= min(3.0 * tau.sd, 0.005), (d, tau)
+        if ident.mode == "joints":
+            assert_finger(ident, truth, joints=True)
+    assert "joints" in modes, modes
 
 
 @pytest.mark.parametrize("fs", [1000.0, 200.0])
