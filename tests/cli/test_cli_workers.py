@@ -17,7 +17,7 @@ from softcontact.config import load_pipeline
 from softcontact.estimate.commands import run_estimate
 from softcontact.ingest import commands as ingest_commands
 from softcontact.ingest.commands import run_ingest
-from softcontact.parallel import Workers, default_workers, run_each
+from softcontact.parallel import Runner, Workers, default_workers, run_each
 from softcontact.progress import NULL
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "logs"
@@ -158,6 +158,27 @@ def test_a_worker_that_dies_fails_its_log_alone():
     assert got[3] == "3: its worker process died (crashed or was killed)"
     assert got[5] == "5: failed in the worker (ValueError: bad value)"
     assert [g for k, g in enumerate(got) if k not in (3, 5)] == [0, 10, 20, 40, 60]
+
+
+def _pid(_k: int) -> int:
+    return os.getpid()
+
+
+def test_a_runner_keeps_its_workers_from_one_round_to_the_next():
+    """Estimate's second round (the run's second classification) is to find the model
+    tables its workers built in the first: the same worker processes serve both rounds,
+    none of them this process; a round closed before its end stops them, and the next
+    round starts others."""
+    with Runner(Workers(2)) as runner:
+        first = set(runner.each(_pid, list(range(8)), _crashed))
+        second = set(runner.each(_pid, list(range(8)), _crashed))
+        assert second <= first and os.getpid() not in first, (first, second)
+        cut = runner.each(_pid, list(range(8)), _crashed)
+        next(cut)
+        cut.close()
+        third = set(runner.each(_pid, list(range(8)), _crashed))
+        assert third and not third & first, (first, third)
+    assert list(run_each(_dies_on_three, [0, 1], Workers(2), _crashed)) == [0, 10]
 
 
 def test_a_log_whose_work_fails_is_failed_with_a_message(logs, tmp_path, monkeypatch):
