@@ -553,12 +553,19 @@ def reclassify_rows(task: ReclassifyTask) -> list[tuple[int, dict[str, Any], Cla
     its estimate's new columns and its new basis."""
     out = []
     for i, finger, columns, basis, gain in task.items:
-        est = FingerEstimate(**columns, basis=basis)
-        reclassify(
-            est, _context(_finger_config(task.cfg, finger)), friction_prior=task.prior, gain=gain
-        )
-        out.append((i, est.row(), est.basis))
+        ctx = _context(_finger_config(task.cfg, finger))
+        out.append((i, *_reclassified(columns, basis, ctx, friction_prior=task.prior, gain=gain)))
     return out
+
+
+def _reclassified(
+    columns: dict[str, Any], basis: ClassifyBasis | None, ctx: EstimatorContext, **how: Any
+) -> tuple[dict[str, Any], ClassifyBasis | None]:
+    """An estimate's columns and basis classified again (:func:`reclassify` with ``how``):
+    its new columns and basis."""
+    est = FingerEstimate(**columns, basis=basis)
+    reclassify(est, ctx, **how)
+    return est.row(), est.basis
 
 
 def _reclassify_batches(
@@ -620,10 +627,9 @@ def _reclassify_row(
     """Row ``i`` classified again from its basis (:func:`reclassify` with ``how``), the
     row and its basis replaced, a partly readable log's note kept."""
     row = rows[i]
-    est = FingerEstimate(**{k: row[k] for k in _ESTIMATE_COLUMNS}, basis=bases[i])
+    columns = {k: row[k] for k in _ESTIMATE_COLUMNS}
     ctx = context(row["finger"]) if context else _context(_finger_config(cfg, row["finger"]))
-    reclassify(est, ctx, **how)
-    _apply_reclassified(rows, bases, i, est.row(), est.basis, recs)
+    _apply_reclassified(rows, bases, i, *_reclassified(columns, bases[i], ctx, **how), recs)
 
 
 def learned_from(cfg: PipelineConfig, estimates: Path) -> tuple[PipelineConfig, dict[str, GainFit]]:
