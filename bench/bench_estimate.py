@@ -194,11 +194,15 @@ def _simulate(args: tuple[PipelineConfig, Path, int, int, float, dict[str, float
 
 
 def _verdict(label: str, r: dict[str, float]) -> str:
+    """Whether a row after calibrate meets its targets; on every row, none of its wrong
+    calls may have status ``ok`` (where the physics cannot tell, ``ambiguous``)."""
     if label == "nominal":
         ok = r["detection"] == 1 and r["phalanx"] == 1 and r["dip_ab"] == 1
         return "100 % on every call: " + ("met" if ok else "MISSED")
     targets = ALL_TARGETS if label.startswith("all") else EACH_TARGETS
     missed = [k for k, v in targets.items() if not r[k] >= v]
+    if r["confident_wrong"] != 0:
+        missed.append("confident_wrong")
     if not label.startswith("all"):
         if r["false_alarms"] != 0:
             missed.append("false_alarms")
