@@ -109,7 +109,7 @@ class Runner:
         self.close()
 
     def close(self) -> None:
-        """Stop the pool's workers (waiting for none: no task is left) and leave Dask."""
+        """Stop the pool's workers (each round has collected its tasks) and leave Dask."""
         self._drop_pool()
         if self._dask_stack is not None:
             self._dask_stack.close()
