@@ -21,9 +21,10 @@ elastic joints are fitted; when the closing does not pass the breakaway, the ela
 stay at design.
 
 The lag. Where a log holds a current ramp's top, τ comes from the hold's creep
-(:mod:`softcontact.estimate.creep`: θ_a alone, shaped by τ alone), and the rest is fitted
-again at it. Otherwise it comes from the whole path, from the per-joint fit where the
-common scale would take the breakaways' scatter for lag (docs/model.md §10).
+(:mod:`softcontact.estimate.creep`: θ_a alone, shaped by τ alone), and every fit of the
+springs, and the choice between them, is made at it. Otherwise it comes from the whole
+path, from the per-joint fit where the common scale would take the breakaways' scatter for
+lag (docs/model.md §10).
 
 Steps, each with its own result type: :func:`segment_log` → :class:`LogSegments`;
 :func:`prepare_log` → :class:`FitLog`; :func:`check_free_path` (refuses contact);
