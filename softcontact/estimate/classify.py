@@ -96,8 +96,10 @@ class Classification:
     out_of_range: bool
     #: True when K_c falls where two phalanges' model ranges overlap.
     overlap: bool = False
-    #: ``sliding`` or ``sticking``: the more probable contact mode given the data; link,
-    #: fraction and model K_c are that mode's best point on the called phalanx.
+    #: ``sliding`` or ``sticking``: the more probable contact mode given the data. The link
+    #: is that of this mode's most likely point on the called phalanx, the fraction the
+    #: posterior median on that link over every hypothesis, the model K_c that of the
+    #: hypothesis most probable there (:func:`_locate`).
     contact_mode: str = "sliding"
     #: Posterior probability of the sticking hypothesis (0 when it was not considered).
     p_sticking: float = 0.0
@@ -659,7 +661,7 @@ def _overlap(
 
 def _hypothesis_order(mass: FloatArray, sticks: NDArray[np.bool_], contact_mode: str) -> list[int]:
     """Hypotheses (modes or friction coefficients) by posterior mass of the reported mode's
-    points, most probable first: the point reported is taken from the first."""
+    points, most probable first: the link reported is taken from the first."""
     own = sticks if contact_mode == "sticking" else ~sticks
     per = np.where(own, mass, 0.0).sum(axis=(1, 2))
     return [int(k) for k in np.argsort(-per, kind="stable")]
@@ -667,22 +669,39 @@ def _hypothesis_order(mass: FloatArray, sticks: NDArray[np.bool_], contact_mode:
 
 def _locate(
     loglik: FloatArray,
+    lp: FloatArray,
     z: FloatArray,
     on: NDArray[np.int64],
     mode_order: list[int],
     fr: FloatArray,
 ) -> tuple[int, int, int, float, float]:
-    """(mode, link index, fraction index, lo, hi): the most likely point on the called
-    phalanx in the first mode of ``mode_order`` that has a possible point there; lo..hi the
-    fractions on that link within 2σ."""
+    """(hypothesis, link index, fraction index, lo, hi) on the called phalanx (its links
+    ``on``).
+
+    - The link: that of the most likely point in the first hypothesis of ``mode_order``
+      that has a possible point on the phalanx. (On the MCP, whose links' K_c ranges barely
+      overlap, this names the link right more often than the posterior's median along the
+      phalanx would: 59 % against 37 % of the right-phalanx MCP calls of the cached
+      simulated and engine corpora.)
+    - The fraction: the median, on that link, of the log posterior ``lp`` summed over every
+      hypothesis. On a DIP of one link (the nominal finger's) it is the point of the same
+      posterior that names the DIP position: at or past ``dip_ab_boundary`` exactly when
+      p(B) ≥ 0.5. The most likely point of one hypothesis could lie past the boundary of a
+      contact named A.
+    - The hypothesis: the most probable one at that point.
+    - lo..hi: the fractions on that link within 2σ of K_c in that hypothesis, widened to
+      take in the fraction."""
     m = next((k for k in mode_order if np.isfinite(loglik[k, on]).any()), mode_order[0])
     sub = loglik[m, on]
-    li, fi = np.unravel_index(int(np.argmax(sub)), sub.shape)
-    link_idx = int(on[li])
-    near = np.flatnonzero((np.abs(z[m, link_idx]) <= 2.0) & np.isfinite(loglik[m, link_idx]))
+    link_idx = int(on[int(np.unravel_index(int(np.argmax(sub)), sub.shape)[0])])
+    on_link = lp[:, link_idx]
+    cum = np.cumsum(np.exp(on_link - float(on_link.max())).sum(axis=0))
+    fi = min(int(np.searchsorted(cum, 0.5 * cum[-1])), fr.size - 1)
+    m = int(np.argmax(on_link[:, fi]))
     frac = float(fr[fi])
+    near = np.flatnonzero((np.abs(z[m, link_idx]) <= 2.0) & np.isfinite(loglik[m, link_idx]))
     lo, hi = (float(fr[near].min()), float(fr[near].max())) if near.size else (frac, frac)
-    return m, link_idx, int(fi), lo, hi
+    return m, link_idx, fi, min(lo, frac), max(hi, frac)
 
 
 def _dip_share(
@@ -834,7 +853,7 @@ def classify_kc(
     p_stick = float(mass[sticks].sum() / mass.sum())
     contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"
     order = _hypothesis_order(mass, sticks, contact_mode)
-    m, link_idx, fi, lo, hi = _locate(loglik, z, links[best_p], order, fr)
+    m, link_idx, fi, lo, hi = _locate(loglik, lp, z, links[best_p], order, fr)
     dip_pos, p_a = (
         _dip_share(lp, links["DIP"], fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
     )

@@ -180,7 +180,9 @@ def test_sticking_only_and_bad_modes() -> None:
 
 # (T_a, K_c, σ, ρ) -> the previous classifier's outputs, recorded from it before the modes
 # were added: phalanx, link, fraction, lo, hi, model K_c, p(MCP, PIP, DIP), confidence,
-# DIP position, p(A), out of range, overlap.
+# DIP position, p(A), out of range, overlap. The fraction and model K_c were those of the
+# most likely point; they are now the posterior median's on that point's link
+# (test_the_fraction_is_the_posterior_median_on_its_link).
 OLD = {
     (16.0, 10.05, 0.3, 0.04): ("MCP", 3, 0.37, 0.01, 0.99, 10.034256929234257,
         (0.9613417021189565, 0.03865829788104346, 1.1526806932237271e-38),
@@ -222,9 +224,10 @@ def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> Non
         modes=("sliding",), **extra,
     )  # fmt: skip
     ph, link, frac, lo, hi, kc_model, probs, conf, dip, p_a, out, ovl = OLD[key]
-    got = (c.phalanx, c.link, c.fraction, c.fraction_lo, c.fraction_hi, c.out_of_range)
-    assert got == (ph, link, frac, lo, hi, out)
-    assert c.kc_model_nmm_per_rad == pytest.approx(kc_model, rel=1e-12)
+    got = (c.phalanx, c.link, c.out_of_range)
+    assert got == (ph, link, out)
+    assert (c.fraction_lo, c.fraction_hi) == (min(lo, c.fraction), max(hi, c.fraction))
+    assert c.kc_model_nmm_per_rad == pytest.approx(_kc("sliding", ta, link, c.fraction), 1e-9)
     if key in NEAR_OVERLAP_NOW:
         # One deliberate change since the recording: another phalanx's range within the
         # total (fit and model) standard error now counts as near-overlap.
@@ -236,3 +239,47 @@ def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> Non
     for p, v in zip(("MCP", "PIP", "DIP"), probs, strict=True):
         assert c.probabilities[p] == pytest.approx(v, rel=1e-12, abs=1e-300)
     assert (c.contact_mode, c.p_sticking) == ("sliding", 0.0)
+
+
+def _median_on_link(ta: float, kc: float, sd: float, rho: float, link: int) -> float:
+    """The posterior median fraction on ``link`` of a frictionless K_c measurement, computed
+    from the model point by point: a Gaussian likelihood of the total SD (fit and model in
+    quadrature) under a prior uniform along the link."""
+    fr = TABLE.fractions
+    model = np.array([_kc("sliding", ta, link, f) for f in fr])
+    total = np.sqrt(sd**2 + (rho * model) ** 2)
+    log_like = -0.5 * ((kc - model) / total) ** 2 - np.log(total)
+    like = np.exp(log_like - log_like.max())  # K_c far out of range: no underflow to 0
+    cdf = np.cumsum(like) / like.sum()
+    return float(fr[np.argmax(cdf >= 0.5)])
+
+
+@pytest.mark.parametrize("key", sorted(OLD))
+def test_the_fraction_is_the_posterior_median_on_its_link(key) -> None:
+    """The reported fraction is the median of the posterior on the reported link (the link
+    of the most likely point), not that point itself."""
+    ta, kc, sd, rho = key
+    c = classify_kc(
+        MODEL, ta, kc, sd, model_rel_uncertainty=rho, dip_ab_boundary=0.6, modes=("sliding",)
+    )
+    assert c.fraction == pytest.approx(_median_on_link(ta, kc, sd, rho, c.link), abs=1e-12)
+
+
+@pytest.mark.parametrize("ta", [14.0, 17.0, 20.0])
+def test_the_dip_fraction_and_position_never_disagree(ta) -> None:
+    """Under the friction hypotheses, which spread a DIP contact over several places, the
+    reported fraction lies at or past the A/B boundary exactly when the call is B, for
+    every K_c across the last link's range, and each side is reached."""
+    table = KcTable.build(MODEL, friction_coefficients=(0.0, 0.15, 0.3, 0.45, 0.6))
+    hyp = table.at_friction(ta)
+    kcs = np.linspace(np.nanmin(hyp[0][:, 6]), np.nanmax(hyp[0][:, 6]), 60)
+    calls = []
+    for kc in kcs:
+        c = classify_kc(
+            MODEL, ta, float(kc), 0.03 * kc, **KW, friction_hypotheses=hyp, kc_error_dof=5.0
+        )
+        if c.phalanx == "DIP":
+            assert (c.fraction >= 0.6) == (c.dip_position == "B"), (kc, c)
+            assert c.fraction_lo <= c.fraction <= c.fraction_hi
+            calls.append(c.dip_position)
+    assert {"A", "B"} <= set(calls)
