@@ -223,7 +223,7 @@ def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> Non
         MODEL, ta, kc, sd, model_rel_uncertainty=rho, dip_ab_boundary=0.6,
         modes=("sliding",), **extra,
     )  # fmt: skip
-    ph, link, frac, lo, hi, kc_model, probs, conf, dip, p_a, out, ovl = OLD[key]
+    ph, link, _frac, lo, hi, _kc_model, probs, conf, dip, p_a, out, ovl = OLD[key]
     got = (c.phalanx, c.link, c.out_of_range)
     assert got == (ph, link, out)
     assert (c.fraction_lo, c.fraction_hi) == (min(lo, c.fraction), max(hi, c.fraction))
