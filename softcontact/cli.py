@@ -499,8 +499,7 @@ def info(
     pipeline: PipelineOpt = None,
     json_: JsonOpt = False,
 ) -> None:
-    """What logs hold: format, columns or channels, fingers and their models, rate,
-    duration, closings and plausibility warnings. Writes nothing."""
+    """What logs hold: format, fingers, rate, closings and warnings. Writes nothing."""
     from softcontact.ingest.info import run_info
 
     _emit(run_info(_existing(paths), _load(pipeline)), json_)
@@ -520,8 +519,7 @@ def calibrate(
     ] = None,
     json_: JsonOpt = False,
 ) -> None:
-    """Identify the finger from free closings: efficiency, friction per direction, lag, and
-    the elastic joints' springs and preloads as far as the data separate them."""
+    """Identify the finger from free closings: efficiency, friction, lag and springs."""
     from softcontact.estimate.calibrate import run_calibrate
 
     _existing(logs)
@@ -545,8 +543,7 @@ def watch(
         ),
     ] = None,
 ) -> None:
-    """Estimate contact online: replay a log sample by sample (or follow one being
-    written) and print one line per event: contact, classified, released."""
+    """Estimate contact online: one line per event (contact, classified, released)."""
     from softcontact.errors import forget_interrupted
     from softcontact.online.watch import run_watch
 

@@ -106,7 +106,7 @@ CONTACTS = pa.schema(
         # ---- beyond docs/formats.md
         ("kc_sd_nmm_per_rad", pa.float64()),  # 1-sigma uncertainty of the measured K_c
         ("kc_model_nmm_per_rad", pa.float64()),  # model K_c at the best link and fraction
-        ("position_fraction_lo", pa.float64()),  # interval of fractions consistent with K_c
+        ("position_fraction_lo", pa.float64()),  # central 95 % of the position posterior
         ("position_fraction_hi", pa.float64()),
         ("p_mcp", pa.float64()),  # phalanx probabilities
         ("p_pip", pa.float64()),

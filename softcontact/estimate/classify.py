@@ -73,6 +73,9 @@ __all__ = [
 MODES = ("sliding", "sticking")
 #: Contact positions considered, as fractions of the link length.
 DEFAULT_FRACTIONS = np.linspace(0.01, 0.99, 99)
+#: The reported interval of a contact's fraction (``fraction_lo``..``fraction_hi``): these
+#: quantiles of the posterior on its link, the central 95 %.
+POSITION_INTERVAL = (0.025, 0.975)
 #: Gram determinant below this share of |Γ|²|Γ^t|² (C-weighted): rows parallel (the model's
 #: criterion in :func:`softcontact.model.contact_rates_sticking`).
 _RANK_TOL = 1e-20
@@ -670,7 +673,6 @@ def _hypothesis_order(mass: FloatArray, sticks: NDArray[np.bool_], contact_mode:
 def _locate(
     loglik: FloatArray,
     lp: FloatArray,
-    z: FloatArray,
     on: NDArray[np.int64],
     mode_order: list[int],
     fr: FloatArray,
@@ -688,20 +690,17 @@ def _locate(
       posterior that names the DIP position: at or past ``dip_ab_boundary`` exactly when
       p(B) ≥ 0.5. The most likely point of one hypothesis could lie past the boundary of a
       contact named A.
-    - The hypothesis: the most probable one at that point.
-    - lo..hi: the fractions on that link within 2σ of K_c in that hypothesis, widened to
-      take in the fraction."""
+    - lo..hi: the central :data:`POSITION_INTERVAL` of that posterior on that link.
+    - The hypothesis: the most probable one at the fraction."""
     m = next((k for k in mode_order if np.isfinite(loglik[k, on]).any()), mode_order[0])
     sub = loglik[m, on]
     link_idx = int(on[int(np.unravel_index(int(np.argmax(sub)), sub.shape)[0])])
     on_link = lp[:, link_idx]
     cum = np.cumsum(np.exp(on_link - float(on_link.max())).sum(axis=0))
-    fi = min(int(np.searchsorted(cum, 0.5 * cum[-1])), fr.size - 1)
-    m = int(np.argmax(on_link[:, fi]))
-    frac = float(fr[fi])
-    near = np.flatnonzero((np.abs(z[m, link_idx]) <= 2.0) & np.isfinite(loglik[m, link_idx]))
-    lo, hi = (float(fr[near].min()), float(fr[near].max())) if near.size else (frac, frac)
-    return m, link_idx, fi, min(lo, frac), max(hi, frac)
+    lo_q, hi_q = POSITION_INTERVAL
+    at = np.searchsorted(cum, np.multiply((0.5, lo_q, hi_q), cum[-1])).clip(0, fr.size - 1)
+    fi, lo_i, hi_i = (int(i) for i in at)
+    return int(np.argmax(on_link[:, fi])), link_idx, fi, float(fr[lo_i]), float(fr[hi_i])
 
 
 def _dip_share(
@@ -853,7 +852,7 @@ def classify_kc(
     p_stick = float(mass[sticks].sum() / mass.sum())
     contact_mode = "sticking" if (p_stick > 0.5 or modes == ("sticking",)) else "sliding"
     order = _hypothesis_order(mass, sticks, contact_mode)
-    m, link_idx, fi, lo, hi = _locate(loglik, lp, z, links[best_p], order, fr)
+    m, link_idx, fi, lo, hi = _locate(loglik, lp, links[best_p], order, fr)
     dip_pos, p_a = (
         _dip_share(lp, links["DIP"], fr, dip_ab_boundary) if best_p == "DIP" else (None, None)
     )

@@ -223,10 +223,9 @@ def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> Non
         MODEL, ta, kc, sd, model_rel_uncertainty=rho, dip_ab_boundary=0.6,
         modes=("sliding",), **extra,
     )  # fmt: skip
-    ph, link, _frac, lo, hi, _kc_model, probs, conf, dip, p_a, out, ovl = OLD[key]
+    ph, link, _frac, _lo, _hi, _kc_model, probs, conf, dip, p_a, out, ovl = OLD[key]
     got = (c.phalanx, c.link, c.out_of_range)
     assert got == (ph, link, out)
-    assert (c.fraction_lo, c.fraction_hi) == (min(lo, c.fraction), max(hi, c.fraction))
     assert c.kc_model_nmm_per_rad == pytest.approx(_kc("sliding", ta, link, c.fraction), 1e-9)
     if key in NEAR_OVERLAP_NOW:
         # One deliberate change since the recording: another phalanx's range within the
@@ -241,28 +240,32 @@ def test_sliding_only_reproduces_the_previous_classifier(key, from_table) -> Non
     assert (c.contact_mode, c.p_sticking) == ("sliding", 0.0)
 
 
-def _median_on_link(ta: float, kc: float, sd: float, rho: float, link: int) -> float:
-    """The posterior median fraction on ``link`` of a frictionless K_c measurement, computed
-    from the model point by point: a Gaussian likelihood of the total SD (fit and model in
-    quadrature) under a prior uniform along the link."""
+def _quantiles_on_link(
+    ta: float, kc: float, sd: float, rho: float, link: int
+) -> tuple[float, float, float]:
+    """The posterior median and 2.5 % and 97.5 % quantiles of the fraction on ``link`` of a
+    frictionless K_c measurement, computed from the model point by point: a Gaussian
+    likelihood of the total SD (fit and model in quadrature) under a prior uniform along
+    the link."""
     fr = TABLE.fractions
     model = np.array([_kc("sliding", ta, link, f) for f in fr])
     total = np.sqrt(sd**2 + (rho * model) ** 2)
     log_like = -0.5 * ((kc - model) / total) ** 2 - np.log(total)
     like = np.exp(log_like - log_like.max())  # K_c far out of range: no underflow to 0
     cdf = np.cumsum(like) / like.sum()
-    return float(fr[np.argmax(cdf >= 0.5)])
+    return tuple(float(fr[np.argmax(cdf >= q - 1e-12)]) for q in (0.5, 0.025, 0.975))
 
 
 @pytest.mark.parametrize("key", sorted(OLD))
 def test_the_fraction_is_the_posterior_median_on_its_link(key) -> None:
     """The reported fraction is the median of the posterior on the reported link (the link
-    of the most likely point), not that point itself."""
+    of the most likely point), not that point itself, and lo..hi its central 95 %."""
     ta, kc, sd, rho = key
     c = classify_kc(
         MODEL, ta, kc, sd, model_rel_uncertainty=rho, dip_ab_boundary=0.6, modes=("sliding",)
     )
-    assert c.fraction == pytest.approx(_median_on_link(ta, kc, sd, rho, c.link), abs=1e-12)
+    median, lo, hi = _quantiles_on_link(ta, kc, sd, rho, c.link)
+    assert (c.fraction, c.fraction_lo, c.fraction_hi) == pytest.approx((median, lo, hi), abs=1e-12)
 
 
 @pytest.mark.parametrize("ta", [14.0, 17.0, 20.0])
