@@ -13,9 +13,11 @@ quasi-static curve evaluated at the lagged torque
     T̃_a = T_a filtered by 1/(1 + τ·s),     θ_a(t) = θ_a,qs(T̃_a(t)).
 
 This holds across the contact instant too: the contact begins when the lagged finger reaches
-the object, which is where T̃_a reaches the quasi-static contact torque, and after it
-θ_a = θ_c + (T̃_a − T̃_c)/K_c exactly. So the rounded corner that damping puts into
-θ_a(T_a) is a sharp hinge in θ_a(T̃_a), and the estimator works on T̃_a. The filter needs no
+the object, which is where T̃_a reaches the quasi-static contact torque, and just after it
+θ_a = θ_c + (T̃_a − T̃_c)/K_c. So the rounded corner that damping puts into θ_a(T_a) is a
+sharp hinge in θ_a(T̃_a), and the estimator works on T̃_a. Further along the contact the map
+is no longer affine (the contact's normal turns with the finger), and the lagged path reads
+a few per cent softer than the quasi-static one (docs/model.md §8). The filter needs no
 derivative of a measured signal (un-lagging θ_a would differentiate the encoder).
 
 :func:`first_order_lag` integrates the lag exactly for an input that is linear between
