@@ -65,7 +65,7 @@ from softcontact.estimate.classify import (
     PathRatio,
     classify_kc,
 )
-from softcontact.estimate.excess import MAX_EXCESS, DipExcess
+from softcontact.estimate.excess import MAX_EXCESS, DipExcess, lag_factor
 from softcontact.estimate.fitting import (
     HingeFit,
     LineFit,
@@ -335,6 +335,9 @@ class ForwardMotion:
     back_idx: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     back_th: FloatArray = field(default_factory=lambda: np.zeros(0))
     back_ta: FloatArray = field(default_factory=lambda: np.zeros(0))
+    #: Filtered T_a on the forward samples *not* lagged (friction sign +1), for a lagged
+    #: finger only (:func:`lag_slopes`); empty without a lag.
+    tq: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -368,6 +371,8 @@ class ContactMeasurement:
     window_nmm: float = float("nan")
     #: A DIP-range contact's longer look at its path (:func:`_path_shape`), or None.
     shape: PathShape | None = None
+    #: The window's lag slopes (:func:`lag_slopes`); empty without a lag.
+    lag_slopes: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -381,6 +386,9 @@ class PathShape:
     kc_sd_nmm_per_rad: float
     ratio: float
     ratio_sd: float
+    #: The lag slopes (:func:`lag_slopes`) of the long window and of the short one.
+    lag_slopes: tuple[float, ...] = ()
+    short_lag_slopes: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -603,6 +611,7 @@ def _forward_motion(
         tt=tt,
         tf=tf,
         traw=traw_lag[idx - i0] + flicker,
+        tq=ta_f[idx] + flicker if ctx.lag_s > 0 else np.zeros(0),
         t_move=t_move,
         env=np.maximum.accumulate(tf),
         r0=r0,
@@ -781,6 +790,36 @@ def _measure_contact(
     )
 
 
+#: The powers of ΔT̃_a in the lag's departure from the quasi-static path (docs/model.md §8;
+#: :class:`softcontact.estimate.excess.LagCoefficients` has one coefficient per power).
+_LAG_POWERS = (1, 2, 3)
+
+
+def lag_slopes(
+    ctx: EstimatorContext, fm: ForwardMotion, kc_idx: int, window_nmm: float, kc: float
+) -> tuple[float, ...]:
+    """What a lagged finger's K_c window reads off its quasi-static path, from the closing's
+    own torques (docs/model.md §8): with T̃_a the lagged torque, ΔT̃ its rise since contact
+    and T_a − T̃_a = τ·dT̃_a/dt, the departure of θ_a is Σ_j d_j·Z_j with
+    Z_j = lag[(T_a − T̃_a)·ΔT̃^j]; s_j = K_c·(slope of Z_j on T̃_a over the window of
+    ``window_nmm`` from forward sample ``kc_idx``), so that the secant reads
+    1/(1 + Σ_j d_j·s_j) of the quasi-static one (:func:`.excess.lag_factor`). Empty
+    without a lag."""
+    if ctx.lag_s <= 0:
+        return ()
+    hi = _first_reaching(fm.env, float(fm.env[kc_idx]) + window_nmm)
+    post = slice(kc_idx, min(hi + 1, fm.thf.size))
+    tl, t = fm.tf[post], fm.tt[post]
+    rise = np.maximum(tl - tl[0], 0.0)
+    dx = tl - tl.mean()
+    var = float(dx @ dx)
+    if var <= 0.0:
+        return ()
+    powers = rise[None, :] ** np.array(_LAG_POWERS, dtype=float)[:, None]
+    z = first_order_lag((fm.tq[post] - tl) * powers, t, tau_s=ctx.lag_s)
+    return tuple(float(v) for v in kc * (z @ dx) / var)
+
+
 def _preshaping_gain(
     ctx: EstimatorContext, fm: ForwardMotion, pre: slice, pre_fit: LineFit, tk: float
 ) -> tuple[float, float, str]:
@@ -859,6 +898,9 @@ def _measured_kc(ctx: EstimatorContext, fm: ForwardMotion, cp: ChangePoint) -> C
             other = _measure_at(ctx, fm, cp.idx, longer, pre)
             if _agrees(short, other, longer):
                 meas, window = other, longer
+    if meas.outcome == "ok":
+        raw_kc = meas.kc_nmm_per_rad * window.excess  # the window's own secant
+        meas = replace(meas, lag_slopes=lag_slopes(ctx, fm, cp.idx, window.nmm, raw_kc))
     if meas.outcome != "ok" or cp.hi <= cp.lo:
         return replace(meas, shape=shape)
     ends = tuple(_pre_contact(ctx, fm, i) for i in (cp.lo, cp.hi))  # shared by the windows
@@ -925,7 +967,13 @@ def _path_shape(
         return None
     s_sd, l_sd = short.kc_sd_nmm_per_rad, m.kc_sd_nmm_per_rad
     ratio_sd = math.sqrt(max(s_sd**2 - l_sd**2, 0.25 * s_sd**2)) / short.kc_nmm_per_rad
-    return PathShape(nmm, m.kc_nmm_per_rad, l_sd, m.kc_nmm_per_rad / short.kc_nmm_per_rad, ratio_sd)
+    slopes = (
+        lag_slopes(ctx, fm, idx, nmm, m.kc_nmm_per_rad),
+        lag_slopes(ctx, fm, idx, ctx.settings.kc_window_nmm, short.kc_nmm_per_rad),
+    )
+    return PathShape(
+        nmm, m.kc_nmm_per_rad, l_sd, m.kc_nmm_per_rad / short.kc_nmm_per_rad, ratio_sd, *slopes
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -1142,6 +1190,7 @@ def _fill_contact(
         early,
         gain=g,
         gain_sd=meas.gain_sd,
+        lag_slopes=meas.lag_slopes,
     )
     if ctx.run_gain is not None and basis.gain_sd > 0.0:
         est.basis = basis
@@ -1316,6 +1365,9 @@ class ClassifyBasis:
     #: a correction measured on this closing, :func:`_preshaping_gain`).
     gain: float = 1.0
     gain_sd: float = 0.0
+    #: The lag slopes of the window K_c was measured over (:func:`lag_slopes`; empty
+    #: without a lag).
+    lag_slopes: tuple[float, ...] = ()
 
 
 def reclassify(
@@ -1402,7 +1454,7 @@ def _classify_into(
         kc_error_dof=cfg.kc_error_dof,
         dip_ab_boundary=cfg.dip_ab_boundary,
         fractions=ctx.kc_table.fractions,
-        **window_excess(ctx, ta_lookup, window_nmm),
+        **window_excess(ctx, ta_lookup, window_nmm, basis.lag_slopes),
         path_ratio=_path_ratio(ctx, ta_lookup, window_nmm, basis.shape),
         opening=_opening_hypotheses(ctx, ta_lookup, basis.opening),
         **_hypotheses(ctx, ta_lookup, friction_prior),
@@ -1455,17 +1507,22 @@ def _call_status(
         est.message = f"DIP position: p(A) = {cls.p_dip_a:.2f}, p(B) = {1.0 - cls.p_dip_a:.2f}"
 
 
-def window_excess(ctx: EstimatorContext, ta_nmm: float, window_nmm: float) -> dict[str, Any]:
+def window_excess(
+    ctx: EstimatorContext, ta_nmm: float, window_nmm: float, slopes: tuple[float, ...] = ()
+) -> dict[str, Any]:
     """What a K_c secant over ``window_nmm`` from a contact at ``ta_nmm`` reads over the
     model's first-contact K_c, per link and position, for sliding and sticking contacts
     (``classify_kc``'s ``kc_excess*`` arguments): ``kc_stiffening_per_nmm`` per phalanx,
     and on the last link the model's own contact paths (:meth:`.DipExcess.short_at`)
-    wherever it has them."""
+    wherever it has them, times what the lag makes the measured window read there
+    (:func:`_lag_factors` of its lag ``slopes``)."""
     a, a_sd = ctx.stiffening_per_link
     last = ctx.dip_excess.short_at(ta_nmm, window_nmm, ctx.kc_table.fractions)
     slide, slide_sd, stick, stick_sd = _per_point(
         ctx, 1.0 + a * window_nmm, a_sd * window_nmm, last
     )
+    if last is not None:
+        _scale_last_link(_lag_factors(ctx, ta_nmm, slopes), (slide, slide_sd), (stick, stick_sd))
     return {
         "kc_excess": slide,
         "kc_excess_sd": slide_sd,
@@ -1508,6 +1565,11 @@ def _path_ratio(
         ctx, (1.0 + a * shape.window_nmm) / short, a_sd * (shape.window_nmm - window_nmm) / short,
         last,
     )  # fmt: skip
+    long_lag = _lag_factors(ctx, ta_nmm, shape.lag_slopes)
+    short_lag = _lag_factors(ctx, ta_nmm, shape.short_lag_slopes)
+    if long_lag is not None and short_lag is not None:
+        over = (long_lag[0] / short_lag[0], long_lag[1] / short_lag[1])
+        _scale_last_link(over, (ratio, ratio_sd), (stick, stick_sd))
     floor = ctx.dip_excess.floor_sd_at(shape.window_nmm)
     return PathRatio(
         long_kc=shape.kc_nmm_per_rad,
@@ -1519,6 +1581,36 @@ def _path_ratio(
         sticking=stick,
         sticking_sd=np.hypot(stick_sd, floor),
     )
+
+
+def _scale_last_link(
+    factors: tuple[FloatArray, FloatArray] | None,
+    sliding: tuple[FloatArray, ...],
+    sticking: tuple[FloatArray, ...],
+) -> None:
+    """Multiply the last link's row of each (n_links, n_fractions) array in ``sliding`` and
+    ``sticking`` by the per-position ``factors`` of that mode (nothing when None)."""
+    if factors is None:
+        return
+    for f, arrays in zip(factors, (sliding, sticking), strict=True):
+        for a in arrays:
+            a[-1] *= f
+
+
+def _lag_factors(
+    ctx: EstimatorContext, ta_nmm: float, slopes: tuple[float, ...]
+) -> tuple[FloatArray, FloatArray] | None:
+    """What the lag makes a secant on the last link read over the quasi-static one, per
+    position, sliding and sticking (:func:`.excess.lag_factor`), for a window with lag
+    ``slopes``; None without a lag or where the model has no path. The other links are
+    left alone: their paths barely stiffen, so the lag barely moves them (docs/model.md §8:
+    0.5 % on the PIP, nothing on the MCP)."""
+    if not slopes:
+        return None
+    coeffs = ctx.dip_excess.lag_at(ta_nmm, ctx.kc_table.fractions)
+    if coeffs is None:
+        return None
+    return lag_factor(coeffs.sliding, slopes), lag_factor(coeffs.sticking, slopes)
 
 
 def _opening_hypotheses(

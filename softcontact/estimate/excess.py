@@ -25,6 +25,14 @@ So the excess is taken from the model itself, at contact torques on a 2 N·mm gr
   (what the path does not know: the real finger's damping, friction and springs) in
   quadrature.
 
+- :meth:`DipExcess.lag_at`, how a lagged finger's path departs from those quasi-static
+  ones (docs/model.md §8): along each short path, D(ΔT) = (1/K_lin − 1/K_path)·K_lin/K_path,
+  with K_path the path's own dT_a/dθ_a and K_lin the first-contact K_c of the same mode at
+  the path's configuration and contact point (the contact's normal frozen there), as
+  d_1·ΔT + d_2·ΔT² + d_3·ΔT³; the mean over the radii. :func:`lag_factor` turns them and a
+  closing's own lag slopes (:func:`softcontact.estimate.detect.lag_slopes`) into what the
+  lag makes a secant read over the quasi-static one.
+
 The paths of a grid torque are traced the first time a contact needs them and kept in the
 :class:`DipExcess` for the rest of the run. Pure numpy; no I/O.
 """
@@ -46,8 +54,9 @@ from softcontact.model import (
     kc_first_contact,
     kc_first_contact_sticking,
 )
+from softcontact.model.stiffness import contact_rates, contact_rates_sticking
 
-__all__ = ["MAX_EXCESS", "DipExcess", "WindowExcess"]
+__all__ = ["MAX_EXCESS", "DipExcess", "LagCoefficients", "WindowExcess", "lag_factor"]
 
 #: Positions along the last link (fractions of its length) and object radii (mm) whose
 #: paths the excess is the mean of: the DIP's A and B ranges, small to large objects.
@@ -97,6 +106,23 @@ class WindowExcess:
     sticking_sd: FloatArray
 
 
+@dataclass(frozen=True)
+class LagCoefficients:
+    """How a lagged finger's last-link path departs from the quasi-static one, per position
+    along the link (rows over the fractions asked for): d_1..d_3 (columns, rad/(N·mm)^(j+1))
+    of D(ΔT) = Σ_j d_j·ΔT^j, for a sliding and a sticking contact (module docstring)."""
+
+    sliding: FloatArray
+    sticking: FloatArray
+
+
+def lag_factor(coefficients: FloatArray, slopes: tuple[float, ...]) -> FloatArray:
+    """What the lag makes a K_c secant read over the quasi-static one, 1/(1 + Σ_j d_j·s_j),
+    per row of ``coefficients`` (d_1..d_3), with ``slopes`` s_j the closing's K·ζ_j of the
+    window (:func:`softcontact.estimate.detect.lag_slopes`): docs/model.md §8."""
+    return 1.0 / (1.0 + np.asarray(coefficients, dtype=float) @ np.asarray(slopes, dtype=float))
+
+
 @dataclass(eq=False)
 class DipExcess:
     """The excess of the last link's K_c windows, grid torque by grid torque, on demand."""
@@ -110,6 +136,8 @@ class DipExcess:
     _paths: dict[int, list] = field(default_factory=dict, repr=False)
     _short: dict[tuple, tuple] = field(default_factory=dict, repr=False)
     _long: dict[tuple[int, float], tuple[float, float]] = field(default_factory=dict, repr=False)
+    _lag: dict[int, tuple] = field(default_factory=dict, repr=False)
+    _lag_at: dict[tuple, LagCoefficients | None] = field(default_factory=dict, repr=False)
 
     def short_at(
         self, tc_nmm: float, window_nmm: float, fractions: FloatArray
@@ -128,26 +156,56 @@ class DipExcess:
         (its secants barely rise) from a sliding one."""
         return self._by_position(tc_nmm, window_nmm, self.base_nmm, fractions)
 
+    def lag_at(self, tc_nmm: float, fractions: FloatArray) -> LagCoefficients | None:
+        """The lag coefficients of a contact at ``tc_nmm`` at ``fractions`` of the last link
+        (module docstring), as :meth:`short_at` interpolates; None where the model has no
+        path there (kept: a contact asks once per window)."""
+        fr = np.asarray(fractions, dtype=float)
+        key = (float(tc_nmm), fr.tobytes())
+        return _kept(self._lag_at, key, _STATS_KEPT, lambda: self._lag_interpolated(tc_nmm, fr))
+
+    def _lag_interpolated(self, tc_nmm: float, fractions: FloatArray) -> LagCoefficients | None:
+        lo = math.floor(tc_nmm / GRID_NMM)
+        rows = [
+            _kept(self._lag, k, _STATS_KEPT, lambda k=k: self._lag_stats(k)) for k in (lo, lo + 1)
+        ]
+        out = _interpolated(rows, (tc_nmm / GRID_NMM) - lo, fractions, 3)
+        return None if out is None else LagCoefficients(*out)
+
+    def _lag_stats(self, k: int) -> tuple:
+        """Per mode, (fractions traced, then each coefficient's mean over the radii) at grid
+        torque ``k`` from the paths that reach the longest window (a fit over a shorter
+        path would be extrapolated over it), or None where no path of that mode does."""
+        tc = k * GRID_NMM
+        paths = _short_paths_at(self.model, tc, self.full_nmm + 0.1)
+        link = len(self.model.link_length_mm)
+        stats = []
+        for mode in _MODES:
+            fr, mean = [], []
+            for fraction, by_mode in paths.items():
+                ds = [
+                    _lag_coefficients(self.model, p, tc, link, mode == "sticking")
+                    for p, _ in by_mode[mode]
+                    if p.ta_nmm[-1] >= tc + self.full_nmm - 1e-6
+                ]
+                if ds:
+                    fr.append(fraction)
+                    mean.append(np.mean(ds, axis=0))
+            stats.append((np.array(fr), *np.array(mean).T) if fr else None)
+        return tuple(stats)
+
     def _by_position(
         self, tc_nmm: float, window_nmm: float, over_nmm: float | None, fractions: FloatArray
     ) -> WindowExcess | None:
         if not 0.0 < window_nmm <= self.full_nmm + 1e-9:
             return None
         lo = math.floor(tc_nmm / GRID_NMM)
-        w = (tc_nmm / GRID_NMM) - lo
         rows = [self._position_stats(k, window_nmm, over_nmm) for k in (lo, lo + 1)]
-        fr = np.asarray(fractions, dtype=float)
-        out = []
-        for mode in range(len(_MODES)):
-            ends = [r[mode] for r in rows]
-            if ends[0] is None and ends[1] is None:
-                return None
-            a, b = (ends[0] or ends[1]), (ends[1] or ends[0])
-            out += [
-                (1.0 - w) * np.interp(fr, a[0], a[j]) + w * np.interp(fr, b[0], b[j])
-                for j in (1, 2)
-            ]
-        return WindowExcess(*out)
+        out = _interpolated(rows, (tc_nmm / GRID_NMM) - lo, fractions, 2)
+        if out is None:
+            return None
+        (slide, slide_sd), (stick, stick_sd) = (o.T for o in out)
+        return WindowExcess(slide, slide_sd, stick, stick_sd)
 
     def _position_stats(self, k: int, window_nmm: float, over_nmm: float | None) -> tuple:
         """Per mode, (fractions traced, mean ratio, SD) at grid torque ``k`` of the secant
@@ -213,6 +271,47 @@ class DipExcess:
         if k not in self._paths:
             self._paths[k] = _paths_at(self.model, k * GRID_NMM, self.full_nmm + 0.1)
         return self._paths[k]
+
+
+def _interpolated(rows: list, w: float, fractions: FloatArray, n: int) -> list | None:
+    """Per mode, an (nf, n) array: the ``n`` statistics of ``rows`` (two grid torques, each
+    per mode (fractions traced, statistic, ...) or None) interpolated at ``fractions`` and
+    between the two torques with weight ``w`` on the second; None where a mode has neither."""
+    fr = np.asarray(fractions, dtype=float)
+    out = []
+    for mode in range(len(_MODES)):
+        ends = [r[mode] for r in rows]
+        if ends[0] is None and ends[1] is None:
+            return None
+        a, b = (ends[0] or ends[1]), (ends[1] or ends[0])
+        out.append(
+            np.stack(
+                [
+                    (1.0 - w) * np.interp(fr, a[0], a[j]) + w * np.interp(fr, b[0], b[j])
+                    for j in range(1, n + 1)
+                ],
+                axis=-1,
+            )
+        )
+    return out
+
+
+def _lag_coefficients(model: FingerModel, path, tc: float, link: int, sticking: bool) -> FloatArray:
+    """d_1..d_3 of one path (module docstring): D at its nodes, 1/K_path from a polynomial
+    through θ_a(T_a) (degree 4 at most), K_lin from the first-contact rates of the mode at
+    each node's configuration and tangent point; a least-squares fit with D(0) = 0."""
+    dt = path.ta_nmm - tc
+    poly = np.polyfit(dt, path.theta_a_rad, min(4, dt.size - 1))
+    compliance = np.polyval(np.polyder(poly), dt)
+    free = (path.theta_rad > 0.0) | ~model.elastic
+    c = path.tangent_mm[:, link - 1]
+    if sticking:
+        k_lin = contact_rates_sticking(model, path.theta_rad, free, link, c)[3]
+    else:
+        k_lin = contact_rates(model, path.theta_rad, free, link, c)[2]
+    d = (1.0 / k_lin - compliance) * k_lin * compliance
+    powers = np.stack([dt, dt**2, dt**3], axis=-1)
+    return np.linalg.lstsq(powers, d, rcond=None)[0]
 
 
 def _paths_at(model: FingerModel, tc: float, rise_nmm: float) -> list:

@@ -17,7 +17,8 @@ the object, which is where T̃_a reaches the quasi-static contact torque, and ju
 θ_a = θ_c + (T̃_a − T̃_c)/K_c. So the rounded corner that damping puts into θ_a(T_a) is a
 sharp hinge in θ_a(T̃_a), and the estimator works on T̃_a. Further along the contact the map
 is no longer affine (the contact's normal turns with the finger), and the lagged path reads
-a few per cent softer than the quasi-static one (docs/model.md §8). The filter needs no
+a few per cent softer than the quasi-static one; the estimator predicts by how much
+(docs/model.md §8). The filter needs no
 derivative of a measured signal (un-lagging θ_a would differentiate the encoder).
 
 :func:`first_order_lag` integrates the lag exactly for an input that is linear between
@@ -46,13 +47,14 @@ def first_order_lag(x: ArrayLike, t_s: ArrayLike, *, tau_s: float) -> FloatArray
 
     Parameters
     ----------
-    x : (n,) input samples (any unit).
+    x : (..., n) input samples (any unit); leading axes are separate signals at the same times.
     t_s : (n,) strictly increasing sample times, s.
     tau_s : time constant τ, s; 0 returns a copy of ``x``.
 
     Returns
     -------
-    (n,) the lagged signal, in the unit of ``x``; y[0] = x[0] (the finger at rest).
+    (..., n) the lagged signal, in the unit of ``x``; y[..., 0] = x[..., 0] (the finger at
+    rest).
 
     Notes
     -----
@@ -60,7 +62,7 @@ def first_order_lag(x: ArrayLike, t_s: ArrayLike, *, tau_s: float) -> FloatArray
     y_k = a·y_{k−1} + (1 − c)·x_k + (c − a)·x_{k−1}, a = e^{−Δ/τ}, c = τ(1 − a)/Δ.
     """
     xv = np.asarray(x, dtype=np.float64)
-    if tau_s <= 0 or xv.size < 2:
+    if tau_s <= 0 or xv.shape[-1] < 2:
         return xv.copy()
     t = np.asarray(t_s, dtype=np.float64)
     dt = np.diff(t)
@@ -70,12 +72,12 @@ def first_order_lag(x: ArrayLike, t_s: ArrayLike, *, tau_s: float) -> FloatArray
 
         a = float(np.exp(-step / tau_s))
         c = tau_s * (1.0 - a) / step
-        y, _ = lfilter([1.0 - c, c - a], [1.0, -a], xv, zi=[a * xv[0]])
+        y, _ = lfilter([1.0 - c, c - a], [1.0, -a], xv, axis=-1, zi=a * xv[..., :1])
         return np.asarray(y, dtype=np.float64)
     a = np.exp(-dt / tau_s)
     c = tau_s * -np.expm1(-dt / tau_s) / dt
-    u = (1.0 - c) * xv[1:] + (c - a) * xv[:-1]
-    return np.concatenate([[xv[0]], _linear_recurrence(a, u, float(xv[0]))])
+    u = (1.0 - c) * xv[..., 1:] + (c - a) * xv[..., :-1]
+    return np.concatenate([xv[..., :1], _linear_recurrence(a, u, xv[..., 0])], axis=-1)
 
 
 def first_order_lag_adjoint(w: ArrayLike, *, step_s: float, tau_s: float) -> FloatArray:
@@ -100,20 +102,21 @@ def first_order_lag_adjoint(w: ArrayLike, *, step_s: float, tau_s: float) -> Flo
     return np.asarray(lfilter([1.0 - c, c - a], [1.0, -a], wv[::-1])[::-1], dtype=np.float64)
 
 
-def _linear_recurrence(a: FloatArray, u: FloatArray, y0: float) -> FloatArray:
-    """y_k = a_k·y_{k−1} + u_k for k = 1..n, vectorised in chunks of bounded decay."""
+def _linear_recurrence(a: FloatArray, u: FloatArray, y0: FloatArray) -> FloatArray:
+    """y_k = a_k·y_{k−1} + u_k for k = 1..n along the last axis of ``u`` (..., n), from
+    ``y0`` (...), vectorised in chunks of bounded decay."""
     log_a = np.log(a)
     out = np.empty_like(u)
-    start, n = 0, u.size
+    start, n = 0, u.shape[-1]
     total = np.cumsum(-log_a)
-    y_prev = y0
+    y_prev = np.asarray(y0, dtype=np.float64)
     while start < n:
         base = total[start - 1] if start else 0.0
         stop = int(np.searchsorted(total, base + _CHUNK_TAUS, side="right"))
         stop = min(max(stop, start + 1), n)
         # Within a chunk: y_k = A_k·(y_prev + Σ_{j≤k} u_j/A_j), A_k = Π_{j≤k} a_j.
         A = np.exp(-(total[start:stop] - base))
-        out[start:stop] = A * (y_prev + np.cumsum(u[start:stop] / A))
-        y_prev = float(out[stop - 1])
+        out[..., start:stop] = A * (y_prev[..., None] + np.cumsum(u[..., start:stop] / A, axis=-1))
+        y_prev = out[..., stop - 1]
         start = stop
     return out

@@ -10,20 +10,29 @@ than the quasi-static one, by more the longer the lag and the faster the drive.
 The engine (penalty contact, backward Euler) and softcontact.sim.dynamics (incremental
 potential, exact constraints) are two formulations of the same physics. Their agreement
 here is what says that the deficit belongs to the damped finger and not to either code.
+The estimator predicts it from its model's quasi-static paths and the closing's own
+torques (docs/model.md §8: softcontact.estimate.detect.lag_slopes and
+softcontact.estimate.excess); the last test holds that prediction to the engine.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import functools
 
 import numpy as np
 import pytest
 
 from softcontact.config import load_pipeline
+from softcontact.estimate import EstimatorContext
+from softcontact.estimate.detect import ForwardMotion, lag_slopes
+from softcontact.estimate.excess import lag_factor
 from softcontact.model import FingerModel
 from softcontact.signal.dynamics import first_order_lag
 from softcontact.sim.contact import place_object as sim_place
 from softcontact.sim.contact import trace_contact
 from softcontact.sim.dynamics import DriveProfile, simulate_dynamics
-from tests.engine.contact_engine import Drive, Engine, Finger, first_contact, run
+from tests.engine.contact_engine import Drive, Engine, Finger, engine_path, first_contact, run
 from tests.engine.contact_engine import place_object as engine_place
 
 CFG = load_pipeline()
@@ -45,13 +54,20 @@ def _slope(ta_lag: np.ndarray, theta_a: np.ndarray, after: np.ndarray) -> float:
     return float(np.polyfit(theta_a[on], ta_lag[on], 1)[0])
 
 
-def _engine_slope(tau: float, speed: float) -> float:
-    """The engine's servo closing at ``speed`` (rad/s) with lag ``tau``, at 1 kHz."""
+@functools.cache
+def _engine_closing(tau: float, speed: float, drive: str = "servo"):
+    """The engine's closing (``drive``; a servo at ``speed`` rad/s) with lag ``tau`` at
+    1 kHz: the engine, its trace and the instant of contact (kept: the tests share them)."""
     f = Finger.from_pipeline(CFG, tau=tau)
     eng = Engine(f, engine_place(f, 7, FRACTION, TC, RADIUS), RADIUS)
     top = float(f.free_static(np.array([23.0]))[0] @ f.X)
-    tr = run(eng, Drive(kind="servo", speed=speed, theta_top=top, hold_s=0.1), FS)
-    t_c = first_contact(tr, f, 0.0)["t"]
+    tr = run(eng, Drive(kind=drive, speed=speed, theta_top=top, hold_s=0.1), FS)
+    return eng, tr, first_contact(tr, f, 0.0)["t"]
+
+
+def _engine_slope(tau: float, speed: float) -> float:
+    """The engine's servo closing at ``speed`` (rad/s) with lag ``tau``, at 1 kHz."""
+    _, tr, t_c = _engine_closing(tau, speed)
     lagged = first_order_lag(tr.ta, tr.t, tau_s=tau)
     return _slope(lagged, tr.theta_a, tr.t >= t_c)
 
@@ -97,3 +113,34 @@ def test_the_deficit_vanishes_with_the_lag(quasi_static):
     short, long_ = (1.0 - _engine_slope(tau, 0.4) / quasi_static for tau in (0.02, 0.08))
     assert 0.0 < short < long_, (short, long_)
     assert abs(_engine_slope(0.0, 0.4) / quasi_static - 1.0) < 0.005
+
+
+@pytest.mark.parametrize(
+    ("tau", "drive", "window"),
+    [(0.08, "servo", 1.5), (0.2, "servo", 1.5), (0.2, "ramp", 1.5), (0.08, "servo", 5.0)],
+)
+def test_the_estimators_lag_factor_is_the_engines_deficit(tau, drive, window):
+    """The estimator's prediction of what the lag makes a K_c window read (its model's
+    lag coefficients at the contact, with the lag slopes of the engine's own noiseless
+    torques over the window) against the engine's least-squares secant over its
+    quasi-static one: within 30 % of the deficit and 1 % of K_c."""
+    eng, tr, t_c = _engine_closing(tau, 0.4, drive)
+    lagged = first_order_lag(tr.ta, tr.t, tau_s=tau)
+    closing = slice(0, int(np.argmax(lagged)) + 1)
+    k = int(np.searchsorted(tr.t, t_c))
+    theta, tl = tr.theta_a[closing], lagged[closing]
+    on = (np.arange(tl.size) >= k) & (tl <= tl[k] + window)
+    dynamic = float(np.polyfit(theta[on], tl[on], 1)[0])
+    ta, th = engine_path(eng, TC, window + 0.1)
+    q = (ta >= TC) & (ta <= TC + window)
+    actual = dynamic / float(np.polyfit(th[q], ta[q], 1)[0])
+    fm = ForwardMotion(
+        idx=np.arange(tl.size), thraw=theta, thf=theta, tt=tr.t[closing], tf=tl, traw=tl,
+        t_move=tr.t[closing], env=np.maximum.accumulate(tl), r0=0, tq=tr.ta[closing],
+    )  # fmt: skip
+    finger = dataclasses.replace(CFG.finger, lag_time_constant_s=tau)
+    ctx = EstimatorContext.from_pipeline(dataclasses.replace(CFG, finger=finger))
+    coefficients = ctx.dip_excess.lag_at(TC, np.array([FRACTION])).sliding
+    predicted = float(lag_factor(coefficients, lag_slopes(ctx, fm, k, window, dynamic))[0])
+    assert actual < 0.99, actual
+    assert abs(predicted - actual) < min(0.3 * (1.0 - actual), 0.01), (predicted, actual)

@@ -72,3 +72,17 @@ def test_lag_adjoint_is_the_transpose_of_the_lag():
         lhs = float(first_order_lag(x, t, tau_s=tau) @ w)
         rhs = float(x @ first_order_lag_adjoint(w, step_s=step, tau_s=tau))
         assert lhs == pytest.approx(rhs, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("uneven", [False, True])
+def test_leading_axes_are_separate_signals(uneven):
+    """Three signals lagged at once are each the one-signal lag (the constant-step filter
+    and the uneven-step recurrence alike), which the exact ramp above pins."""
+    rng = np.random.default_rng(3)
+    t = np.arange(400) * 1e-3
+    if uneven:
+        t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 400))
+    x = np.stack([np.sin(7 * t), t**2, rng.normal(size=t.size)])
+    together = first_order_lag(x, t, tau_s=0.03)
+    for row, alone in zip(together, x, strict=True):
+        np.testing.assert_allclose(row, first_order_lag(alone, t, tau_s=0.03), rtol=0, atol=1e-12)
