@@ -762,9 +762,8 @@ def _measure_contact(
         pre = _pre_contact(ctx, fm, kc_idx)
     theta_c = float(thraw[kc_idx])
     tk = float(env[kc_idx])
-    post_hi = _first_reaching(env, tk + window_nmm)
+    post_hi, post = _post_window(fm, kc_idx, window_nmm)
     rise = float(env[min(post_hi, m - 1)] - tk)
-    post = slice(kc_idx, min(post_hi + 1, m))
     base = ContactMeasurement(kc_idx, theta_c, pre.ta_c_nmm, rise, "too_short")
     if post_hi >= m or rise < 0.95 * window_nmm:
         return base
@@ -790,6 +789,14 @@ def _measure_contact(
     )
 
 
+def _post_window(fm: ForwardMotion, kc_idx: int, window_nmm: float) -> tuple[int, slice]:
+    """The K_c window of ``window_nmm`` of torque rise after forward sample ``kc_idx``: the
+    first sample reaching its end (``fm.thf.size`` or more when the closing ends first) and
+    the forward samples it spans."""
+    hi = _first_reaching(fm.env, float(fm.env[kc_idx]) + window_nmm)
+    return hi, slice(kc_idx, min(hi + 1, fm.thf.size))
+
+
 #: The powers of ΔT̃_a in the lag's departure from the quasi-static path (docs/model.md §8;
 #: :class:`softcontact.estimate.excess.LagCoefficients` has one coefficient per power).
 _LAG_POWERS = (1, 2, 3)
@@ -807,8 +814,7 @@ def lag_slopes(
     without a lag."""
     if ctx.lag_s <= 0:
         return ()
-    hi = _first_reaching(fm.env, float(fm.env[kc_idx]) + window_nmm)
-    post = slice(kc_idx, min(hi + 1, fm.thf.size))
+    _, post = _post_window(fm, kc_idx, window_nmm)
     tl, t = fm.tf[post], fm.tt[post]
     rise = np.maximum(tl - tl[0], 0.0)
     dx = tl - tl.mean()
